@@ -48,7 +48,7 @@ from jax.typing import ArrayLike
 
 from . import derivatives as _derivs
 from . import lie
-from .dynamics import inverse_dynamics, link_poses
+from .dynamics import ancestor_mask, inverse_dynamics, link_poses, space_frames
 from .model import Model, instance_pytree as _pytree
 
 __all__ = [
@@ -78,28 +78,11 @@ def _all_rows(model: Model) -> list[tuple[int, int]]:
     return [(k, r) for k, loop in enumerate(model.loops) for r in loop.rows]
 
 
-def _ancestor_masks(model: Model) -> tuple[np.ndarray, np.ndarray]:
-    """anc[i, k] = 1 iff joint k is on the path from the world to link i (i included);
-    strict[j, k] = 1 iff k is a strict ancestor of j."""
-    n = model.n
-    anc = np.zeros((n, n))
-    for i in range(n):
-        anc[i, list(model.ancestors(i))] = 1.0
-    return anc, anc - np.eye(n)
-
-
 def _path_mask(model: Model, link: int) -> np.ndarray:
     m = np.zeros(model.n)
     if link >= 0:
         m[list(model.ancestors(link))] = 1.0
     return m
-
-
-def _frames(model: Model, q: Array) -> tuple[Array, Array]:
-    """World poses of the links (n, 4, 4) and the space-Jacobian columns Js (n, 6)."""
-    T = link_poses(model, q)
-    Js = jnp.einsum("nij,nj->ni", lie.Ad(T), model.screws)
-    return T, Js
 
 
 def _loop_frame(T: Array, link: int, offset: Array) -> Array:
@@ -139,13 +122,13 @@ class _LoopTerms:
 
 
 def _loop_list(model, q):
-    T, Js = _frames(model, q)
+    T, Js = space_frames(model, q)
     return Js, [_LoopTerms(model, T, Js, loop) for loop in model.loops]
 
 
 def _residual_and_jacobian(model: Model, q: Array) -> tuple[Array, Array]:
     """(closure_residual, constraint_jacobian) from one forward-kinematics pass."""
-    T, Js = _frames(model, q)
+    T, Js = space_frames(model, q)
     h = [_loop_residual(T, loop) for loop in model.loops]
     J = [(L.Y @ L.dJs)[L.rows] for L in (_LoopTerms(model, T, Js, loop) for loop in model.loops)]
     return jnp.concatenate(h), jnp.concatenate(J)
@@ -207,7 +190,7 @@ def _jacobian_jet(model: Model, Js: Array, loops: list, families: list) -> list:
     """:func:`constraint_jacobian_jet` for m FAMILIES of directions (k_i, n) at once, from the frames
     of :func:`_loop_list`: entry S has shape (d_0, ..., d_{m-1}, rows, n) with d_i = k_i for i in S,
     else 1 (derivatives along every combination of one direction per family in S, by broadcasting)."""
-    strict = jnp.asarray(_ancestor_masks(model)[1])
+    strict = jnp.asarray(ancestor_mask(model) - np.eye(model.n))
     m = len(families)
     U = [f.reshape((1,) * i + f.shape[:1] + (1,) * (m - 1 - i) + f.shape[1:]) for i, f in enumerate(families)]
     D = [Js.reshape((1,) * m + Js.shape)]  # D[S] = D_S Js, (..., n, 6)

@@ -10,8 +10,13 @@ Shapes and axis order:
   * second derivatives: ``d2tau_dx2[i, a, b] = d^2 tau_i / d x_a d x_b``, (n, 3n, 3n);
   * contracted Hessian: ``H[a, b] = sum_i lam_i d^2 tau_i / d x_a d x_b``, (3n, 3n).
 
-Primed per-link quantities are carried as matrices with one column per parameter: V' (6, 2n)
-(twists do not depend on qdd), Vdot' and F' (6, 3n), Lambda' (6, n) (it depends on q only).
+First derivatives (:func:`first_order`) are taken in world coordinates, where every quantity
+of joint k's subtree moves rigidly with q_k: per-link 6 x 6 terms, subtree sums and (n x n)
+contractions, no per-link derivative carries (on the CPU 1.2x faster than the body-frame
+recursion of eqs. [47]-[56] at n = 7, 6x at n = 28; same results to rounding). The
+second-order passes extend that body-frame recursion. Primed per-link quantities are carried as
+matrices with one column per parameter: V' (6, 2n) (twists do not depend on qdd), Vdot' and
+F' (6, 3n), Lambda' (6, n) (it depends on q only).
 Each walk carries ONE 6 x W matrix per link (values and derivatives side by side), so a link
 costs one product with its 6 x 6 adjoint. Each joint's own parameters enter as single columns
 (or rows): a select on the column index, fused by XLA into one elementwise pass, or an in-place
@@ -31,7 +36,13 @@ from jax.typing import ArrayLike
 
 from . import autodiff, lie
 from ._tree import backward_walk, forward_walk
-from .dynamics import check_state, joint_space_terms, joint_transforms
+from .dynamics import (
+    ancestor_mask,
+    check_state,
+    joint_space_terms,
+    joint_transforms,
+    space_frames,
+)
 from .model import Model
 
 __all__ = [
@@ -222,42 +233,101 @@ def _forward_pass(
 def _backward_pass(model: Model, X: Array, adS: Array, jet: _Jet):
     """F_i = sum_c Ad*_{T_c^-1} F_c + f_i and (eqs. [53]-[55])
     F_i' = sum_c Ad*_{T_c^-1} (F_c' - ad*_{S_c} F_c q_c') + f_i'; one (6, 1 + 3n) carry per link.
-    Returns F (n, 6), F' (n, 6, 3n), tau_i = S_i^T F_i (n,) and tau_i' = S_i^T F_i' (n, 3n)
-    ([56]), the last two formed in the walk (XLA drops F, F' when unused)."""
+    Returns F (n, 6) and F' (n, 6, 3n); tau_i' = S_i^T F_i' would be eq. [56]."""
     n = model.n
 
     def step(acc, x):
-        X_i, adS_i, S, f_i, df_i, i = x
+        X_i, adS_i, f_i, df_i, i = x
         Y = acc + jnp.concatenate([f_i[:, None], df_i], 1)
         up = _add(Y, 1 + i, -adS_i.T @ Y[:, 0])  # d/dq_i Ad*_{T_i^-1} = -Ad*_{T_i^-1} ad*_{S_i}
-        return (Y, S @ Y), X_i.T @ up
+        return Y, X_i.T @ up
 
     zero = jnp.zeros((6, 1 + 3 * n), X.dtype)
-    xs = (X, adS, model.screws, jet.f, jet.df, np.arange(n))
-    Y, SY = backward_walk(model.parents, step, zero, xs)
-    return Y[:, :, 0], Y[:, :, 1:], SY[:, 0], SY[:, 1:]
+    xs = (X, adS, jet.f, jet.df, np.arange(n))
+    Y = backward_walk(model.parents, step, zero, xs)
+    return Y[:, :, 0], Y[:, :, 1:]
+
+
+def _body_jets(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None):
+    """The body-frame first-order jets (X, ad_S, V/Vdot/f and their derivatives, F, F') that the
+    second-order recursion of section 4 starts from."""
+    X, adS = _kinematics(model, q)
+    jet = _forward_pass(model, X, adS, qd, qdd, f_ext)
+    F, dF = _backward_pass(model, X, adS, jet)
+    return X, adS, jet, F, dF
 
 
 def _first_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None):
+    """tau and dtau/dx in world coordinates, no per-link 6 x 3n carries.
+
+    In the space frame every link quantity of the subtree of joint k moves rigidly with q_k:
+    dS_j/dq_k = ad_{S_k} S_j, dG_i/dq_k = -(ad*_{S_k} G_i + G_i ad_{S_k}) for k an ancestor of
+    j (of i), with S, G, V, Vdot, f in world coordinates (V_i = V_p + S_i qd_i,
+    Vdot_i = Vdot_p + S_i qdd_i + Sdot_i qd_i, Sdot_i = ad_{V_p} S_i). Differentiating eqs.
+    [22]-[25] with that rule (Jacobi identity for the velocity terms), each link's wrench
+    f_i = G_i Vdot_i - ad*_{V_i} G_i V_i - F_ext,i has, for k an ancestor of i,
+
+      df_i/dq_k   = -ad*_{S_k} f_i + G_i a_k - B_i Sdot_k,  a_k = ad_{V_p} Sdot_k - ad_{S_k} Vdot_p
+      df_i/dqd_k  = 2 G_i Sdot_k - B_i S_k,                 df_i/dqdd_k = G_i S_k,
+
+    with p = parent(k), B_i = G_i ad_{V_i} + bar(G_i V_i) + ad*_{V_i} G_i: products of a
+    per-link matrix and a per-joint vector. Summed over subtrees (Gs_j = sum G_i, Bs_j = sum B_i,
+    Fs_j = sum f_i = F_j, i in the subtree of j) and projected, tau_j = S_j . F_j gives for
+    k an ancestor of j (j included) dtau_j/dq_k = S_j . (Gs_j a_k - Bs_j Sdot_k) (the -ad* term
+    cancels against dS_j/dq_k), and for k a descendant of j
+    dtau_j/dq_k = S_j . (-ad*_{S_k} F_k + Gs_k a_k - Bs_k Sdot_k); the qd, qdd columns alike.
+    One walk (the poses), the rest per link or by (n x n) contractions with the static ancestor
+    mask: O(n) 6 x 6 work plus O(n^2) dot products (the carried body-frame recursion of eqs.
+    [47]-[56] costs O(n^2) 6 x 6 products). Returns tau (n,), dtau_dx (n, 3n).
+    """
     n = model.n
-    X, adS = _kinematics(model, q)
-    jet = _forward_pass(model, X, adS, qd, qdd, f_ext)
-    F, dF, tau, dtau = _backward_pass(model, X, adS, jet)
-    tau = tau + joint_space_terms(model, q, qd, qdd)
+    dt = q.dtype
+    T, S = space_frames(model, q)
+    anc = ancestor_mask(model)  # anc[j, k]: k is j or an ancestor of j
+    up, down = anc, anc.T - np.eye(n)  # [j, k]: k ancestor of j (or j) | k strict descendant
+    V = anc @ (S * qd[:, None])
+    Vp = V - S * qd[:, None]
+    Sdot = _mv(lie.ad(Vp), S)  # ad_{V_p} S
+    base = jnp.concatenate([jnp.zeros(3, dt), -model.gravity.astype(dt)])  # gravity as base acc.
+    own = S * qdd[:, None] + Sdot * qd[:, None]  # joint i's own part of Vdot_i
+    A = base + anc @ own
+    Ap = A - own
+    G = lie.transform_inertia(T, model.inertias)
+    adV = lie.ad(V)
+    GV = _mv(G, V)
+    Y = jnp.swapaxes(adV, -1, -2) @ G  # ad*_V G; G ad_V = Y^T (G symmetric)
+    f = _mv(G, A) - _mv(jnp.swapaxes(adV, -1, -2), GV)
+    if f_ext is not None:
+        f = f - lie.Ad_dual_inv_apply(T, f_ext)
+    B = Y + jnp.swapaxes(Y, -1, -2) + _bar(GV)
+    Fs = anc.T @ f  # subtree sums
+    Gs = jnp.einsum("ij,iab->jab", anc, G)
+    Bs = jnp.einsum("ij,iab->jab", anc, B)
+    adS = lie.ad(S)
+    a = _mv(lie.ad(Vp), Sdot) - _mv(adS, Ap)
+    PG = jnp.einsum("jab,ja->jb", Gs, S)  # Gs_j^T S_j (= Gs_j S_j)
+    PB = jnp.einsum("jab,ja->jb", Bs, S)  # Bs_j^T S_j
+
+    def block(u: Array, w: Array, d: Array) -> Array:
+        """[j, k] = S_j . (Gs_j u_k - Bs_j w_k) for k up the tree from j, S_j . d_k below it."""
+        return up * (PG @ u.T - PB @ w.T) + down * (S @ d.T)
+
+    dq = block(a, Sdot, -_mv(jnp.swapaxes(adS, -1, -2), Fs) + _mv(Gs, a) - _mv(Bs, Sdot))
+    dqd = block(2 * Sdot, S, 2 * _mv(Gs, Sdot) - _mv(Bs, S))
+    dqdd = block(S, jnp.zeros_like(S), _mv(Gs, S))
+    tau = jnp.einsum("ja,ja->j", S, Fs) + joint_space_terms(model, q, qd, qdd)
+    dtau = jnp.concatenate([dq, dqd, dqdd], 1)
     # Joint-space terms are diagonal in each block: stiffness (q), damping (qd), armature (qdd).
-    diag = jnp.concatenate([model.stiffness, model.damping, model.armature]).astype(dtau.dtype)
-    dtau = dtau + jnp.tile(jnp.eye(n, dtype=dtau.dtype), (1, 3)) * diag
-    return tau, dtau, (X, adS, jet, F, dF)
+    diag = jnp.concatenate([model.stiffness, model.damping, model.armature]).astype(dt)
+    return tau, dtau + jnp.tile(jnp.eye(n, dtype=dt), (1, 3)) * diag
 
 
 def first_order(
     model: Model, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, f_ext: ArrayLike | None = None
 ) -> tuple[Array, Array]:
-    """Torques and their Jacobian in one recursive pass (eqs. [47]-[56], THEORY.md section 3).
-
-    Forward: V', Vdot' as 6 x 2n and 6 x 3n matrices per link; backward: F' (6 x 3n),
-    tau_i' = S_i^T F_i'; plus the joint-space terms (armature, damping, stiffness) on the
-    diagonals. O(n^2) flops.
+    """Torques and their Jacobian in one pass (the derivatives of eqs. [21]-[25] taken in world
+    coordinates; see :func:`_first_order`), plus the joint-space terms (armature, damping,
+    stiffness) on the diagonals. O(n^2) flops, all but one walk vectorized over links.
 
     Args:
       q, qd, qdd: (n,); f_ext: optional (n, 6) wrenches on each link in its own frame (constant).
@@ -266,8 +336,7 @@ def first_order(
       dtau_dx (n, 3n) = ``jax.jacfwd(tau)(concat(q, qd, qdd))``, columns (q, qd, qdd).
     """
     q, qd, qdd = check_state(model, q=q, qd=qd, qdd=qdd)
-    tau, dtau, _ = _first_order(model, q, qd, qdd, _check_f_ext(model, f_ext))
-    return tau, dtau
+    return _first_order(model, q, qd, qdd, _check_f_ext(model, f_ext))
 
 
 def inverse_dynamics_derivatives(
@@ -297,7 +366,7 @@ def inverse_dynamics_derivatives(
 # ----------------------------------------------------------------------------- second order
 def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None) -> Array:
     n = model.n
-    _, _, (X, adS, jet, F, dF) = _first_order(model, q, qd, qdd, f_ext)
+    X, adS, jet, F, dF = _body_jets(model, q, qd, qdd, f_ext)
     G, S = model.inertias, model.screws
     adSt = jnp.swapaxes(adS, -1, -2)
     # Joint j's local first-order inputs, all known from the first-order passes:

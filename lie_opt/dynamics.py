@@ -9,6 +9,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
@@ -26,6 +27,8 @@ __all__ = [
     "body_poses",
     "joint_transforms",
     "check_state",
+    "ancestor_mask",
+    "space_frames",
 ]
 
 
@@ -160,6 +163,22 @@ def link_poses(model: Model, q: ArrayLike) -> Array:
     T = joint_transforms(model, q)
     eye = jnp.eye(4, dtype=T.dtype)
     return forward_walk(model.parents, lambda T_p, T_i: T_p @ T_i, eye, T)
+
+
+def ancestor_mask(model: Model) -> np.ndarray:
+    """anc[j, k] = 1 iff joint k is on the path from the world to link j (j included), (n, n);
+    static (topology only). Row j selects j's ancestors, column k selects k's subtree."""
+    anc = np.zeros((model.n, model.n))
+    for j in range(model.n):
+        anc[j, list(model.ancestors(j))] = 1.0
+    return anc
+
+
+def space_frames(model: Model, q: ArrayLike) -> tuple[Array, Array]:
+    """World poses T_i (n, 4, 4) and the joint screws in world coordinates S^s_i = Ad_{T_i} S_i
+    (n, 6): the columns of the space Jacobian (eq. [21]; exp(S q) commutes with S)."""
+    T = link_poses(model, q)
+    return T, lie.Ad_apply(T, model.screws)
 
 
 def body_poses(model: Model, q: ArrayLike) -> Array:

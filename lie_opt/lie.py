@@ -25,6 +25,9 @@ __all__ = [
     "Ad",
     "Ad_inv",
     "Ad_dual",
+    "Ad_apply",
+    "Ad_dual_inv_apply",
+    "transform_inertia",
     "ad",
     "ad_dual",
     "spatial_inertia",
@@ -204,6 +207,40 @@ def Ad_inv(T: ArrayLike) -> Array:
     z = jnp.zeros_like(Rt)
     return jnp.concatenate(
         [jnp.concatenate([Rt, z], -1), jnp.concatenate([-Rt @ hat(p), Rt], -1)], -2
+    )
+
+
+def Ad_apply(T: ArrayLike, V: ArrayLike) -> Array:
+    """Ad_T V = (R w, p x R w + R v) for twists V = (w, v), without forming the 6 x 6 matrix:
+    (..., 4, 4), (..., 6) -> (..., 6)."""
+    T, V = jnp.asarray(T), jnp.asarray(V)
+    R, p = T[..., :3, :3], T[..., :3, 3]
+    w = jnp.einsum("...ij,...j->...i", R, V[..., :3])
+    return jnp.concatenate([w, jnp.cross(p, w) + jnp.einsum("...ij,...j->...i", R, V[..., 3:])], -1)
+
+
+def Ad_dual_inv_apply(T: ArrayLike, F: ArrayLike) -> Array:
+    """Ad*_{T^-1} F = (R m + p x R f, R f) for wrenches F = (m, f) given in the frame T (wrenches
+    map like twists' duals: F_parent = Ad*_{T^-1} F_child), (..., 4, 4), (..., 6) -> (..., 6)."""
+    T, F = jnp.asarray(T), jnp.asarray(F)
+    R, p = T[..., :3, :3], T[..., :3, 3]
+    f = jnp.einsum("...ij,...j->...i", R, F[..., 3:])
+    return jnp.concatenate([jnp.einsum("...ij,...j->...i", R, F[..., :3]) + jnp.cross(p, f), f], -1)
+
+
+def transform_inertia(T: ArrayLike, G: ArrayLike) -> Array:
+    """Ad*_{T^-1} G Ad_{T^-1}: a generalized inertia G = [[I_o, [h]], [-[h], m 1]] given in the
+    frame T, re-expressed in T's parent frame, by 3 x 3 algebra (I_o' = R I_o R^T - [R h][p] -
+    [p][R h] - m [p]^2, h' = R h + m p), (..., 4, 4), (..., 6, 6) -> (..., 6, 6)."""
+    T, G = jnp.asarray(T), jnp.asarray(G)
+    R, p = T[..., :3, :3], T[..., :3, 3]
+    Io, H, m = G[..., :3, :3], G[..., :3, 3:], G[..., 3:, 3:]  # m: m 1 (3 x 3)
+    Rh = jnp.einsum("...ij,...j->...i", R, vee(H))
+    P, RH = hat(p), hat(Rh)
+    I_w = R @ Io @ jnp.swapaxes(R, -1, -2) - RH @ P - P @ RH - P @ m @ P
+    H_w = RH + m @ P
+    return jnp.concatenate(
+        [jnp.concatenate([I_w, H_w], -1), jnp.concatenate([-H_w, m], -1)], -2
     )
 
 

@@ -276,6 +276,21 @@ def test_spatial_inertia_transforms_by_coadjoint():
         assert_close(AdT.T @ G_old @ AdT, G_new, "lie_identity", "inertia change of frame")
 
 
+def test_structured_actions_equal_the_6x6_products():
+    """Ad_apply, Ad_dual_inv_apply and transform_inertia (3 x 3 algebra) against Ad_T V,
+    Ad*_{T^-1} F = Ad_inv(T)^T F and Ad_inv(T)^T G Ad_inv(T); batched over a leading axis."""
+    rng = np.random.default_rng(33)
+    T = np.stack([_frame(rng) for _ in range(8)])
+    G = np.stack([np.asarray(lie.spatial_inertia(*_random_body(rng))) for _ in range(8)])
+    V = rng.normal(size=(8, 6))
+    Ad, Adi = np.asarray(lie.Ad(T)), np.asarray(lie.Ad_inv(T))
+    assert_close(lie.Ad_apply(T, V), np.einsum("nij,nj->ni", Ad, V), "lie_identity", "Ad_apply")
+    assert_close(lie.Ad_dual_inv_apply(T, V), np.einsum("nji,nj->ni", Adi, V), "lie_identity",
+                 "Ad_dual_inv_apply")
+    assert_close(lie.transform_inertia(T, G), np.swapaxes(Adi, -1, -2) @ G @ Adi, "lie_identity",
+                 "transform_inertia")
+
+
 # --------------------------------------------------------------------------------------------
 # gradients at the singular points
 
