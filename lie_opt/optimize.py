@@ -202,10 +202,18 @@ def _solve(problem, theta0, method, derivatives, hessian, max_iter, gtol, atol, 
             d = -(s["Hinv"] @ g)
             d = jnp.where(g @ d < 0, d, -g)  # guard: never ascend
             step, ls_state = ls.update(d, s["ls"], theta, value=J, grad=g, value_fn=f)
-            a = jnp.linalg.norm(step) / jnp.maximum(jnp.linalg.norm(d), 1e-300)
-            ok = jnp.isfinite(optax.tree_utils.tree_get(ls_state, "value")) & (
-                optax.tree_utils.tree_get(ls_state, "value") < J
+            Jz = optax.tree_utils.tree_get(ls_state, "value")
+            zoom_ok = jnp.isfinite(Jz) & (Jz < J)
+            # Near the optimum the zoom search can miss its strong-Wolfe point within max_ls
+            # steps; Armijo backtracking along the same direction (as Newton uses) takes over.
+            a_bt, _, bt_ok = jax.lax.cond(
+                zoom_ok,
+                lambda: (jnp.zeros((), dtype), J, jnp.ones((), bool)),
+                lambda: _backtrack(f, theta, J, g @ d, d, jnp.ones((), dtype), max_ls),
             )
+            step = jnp.where(zoom_ok, step, a_bt * d)
+            a = jnp.linalg.norm(step) / jnp.maximum(jnp.linalg.norm(d), 1e-300)
+            ok = zoom_ok | bt_ok
         theta_new = jnp.where(ok, theta + step, theta)
         J_new, g_new = fg(theta_new)
         Hinv = s["Hinv"]

@@ -108,9 +108,11 @@ def test_steepest_descent_is_far_from_converged_after_229_iterations(lift, newto
 
 
 def test_bfgs_reaches_the_newton_optimum_in_more_iterations(lift, newton_solution):
-    """The paper: BFGS gets close fast but needs many more iterations than Newton to finish."""
+    """The paper: BFGS gets close fast but needs many more iterations than Newton to finish.
+    Its last step is one the zoom line search misses (|grad| 2.4e-5, strong-Wolfe point not
+    found in max_ls steps); the Armijo fallback takes it, so it converges."""
     r = lie_opt.solve(lift, "bfgs", max_iter=400, throw=False)
-    assert int(r.status) in (Status.CONVERGED, Status.LINE_SEARCH_FAILED), r.message()
+    assert int(r.status) == Status.CONVERGED, r.message()
     assert float(r.cost) == pytest.approx(float(newton_solution.cost), rel=1e-9)
     assert int(r.iterations) > 2 * int(newton_solution.iterations)
 
