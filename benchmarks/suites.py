@@ -69,9 +69,15 @@ PRESETS = {
         hessian_vs_params=dict(models=["two_link", f"random_chain_{QUICK_CHAIN}"],
                                control_points=[8, 12, 16, 20, 24, 28, 32, 36, 40], repeats=7),
         solves=dict(cases=["two_link", "closed_chain", "rower"], repeats=5),
+        # cpu_sizes: what the CPU side of --set 'batch.devices=["gpu","cpu"]' runs (the CPU's
+        # throughput is flat or falling beyond B = 16; the 7-joint chain at B = 4096 would take
+        # ~5 min a call there).
         batch=dict(models=["two_link", f"random_chain_{QUICK_CHAIN}"],
-                   sizes=[1, 16, 256, 1024, 4096], max_iter=20, repeats=3, gtol=BATCH_GTOL,
-                   matmul_precision="float32", devices=["default"]),
+                   sizes=[1, 16, 256, 1024, 4096],
+                   cpu_sizes={"two_link": [1, 16, 256, 1024],
+                              f"random_chain_{QUICK_CHAIN}": [1, 16, 256]},
+                   max_iter=20, repeats=3, gtol=BATCH_GTOL, matmul_precision="float32",
+                   devices=["default"]),
     ),
 }
 
