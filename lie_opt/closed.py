@@ -48,7 +48,7 @@ from jax.typing import ArrayLike
 
 from . import derivatives as _derivs
 from . import lie
-from .dynamics import ancestor_mask, inverse_dynamics, link_poses, space_frames
+from .dynamics import ancestor_mask, check_f_ext, inverse_dynamics, link_poses, space_frames
 from .model import Model, instance_pytree as _pytree
 
 __all__ = [
@@ -415,9 +415,7 @@ class ClosedChainDynamics:
             if tau_app.shape != (n,):
                 raise ValueError(f"applied_torques: expected shape ({n},) or a dict, got {tau_app.shape}")
         self.applied = jnp.asarray(tau_app)
-        self.f_ext = None if f_ext is None else jnp.asarray(f_ext)
-        if self.f_ext is not None and self.f_ext.shape != (n, 6):
-            raise ValueError(f"f_ext: expected shape ({n}, 6), got {self.f_ext.shape}")
+        self.f_ext = check_f_ext(model, f_ext)
 
     # ------------------------------------------------------------------ static index helpers
     @property

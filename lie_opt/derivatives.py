@@ -38,6 +38,7 @@ from . import autodiff, lie
 from ._tree import backward_walk, forward_walk
 from .dynamics import (
     ancestor_mask,
+    check_f_ext,
     check_state,
     joint_space_terms,
     joint_transforms,
@@ -113,15 +114,6 @@ def _mv(M: Array, v: Array) -> Array:
 def _check_method(method: str) -> None:
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
-
-
-def _check_f_ext(model: Model, f_ext: ArrayLike | None) -> Array | None:
-    if f_ext is None:
-        return None
-    f_ext = jnp.asarray(f_ext)
-    if f_ext.shape != (model.n, 6):
-        raise ValueError(f"f_ext: expected shape ({model.n}, 6), got {f_ext.shape}")
-    return f_ext
 
 
 # ----------------------------------------------------------------------------- first order
@@ -336,7 +328,7 @@ def first_order(
       dtau_dx (n, 3n) = ``jax.jacfwd(tau)(concat(q, qd, qdd))``, columns (q, qd, qdd).
     """
     q, qd, qdd = check_state(model, q=q, qd=qd, qdd=qdd)
-    return _first_order(model, q, qd, qdd, _check_f_ext(model, f_ext))
+    return _first_order(model, q, qd, qdd, check_f_ext(model, f_ext))
 
 
 def inverse_dynamics_derivatives(
@@ -437,7 +429,7 @@ def inverse_dynamics_second_derivatives(
     if method == "autodiff":
         return autodiff.inverse_dynamics_second_derivatives_autodiff(model, q, qd, qdd, f_ext)
     q, qd, qdd = check_state(model, q=q, qd=qd, qdd=qdd)
-    return _second_order(model, q, qd, qdd, _check_f_ext(model, f_ext))
+    return _second_order(model, q, qd, qdd, check_f_ext(model, f_ext))
 
 
 # ----------------------------------------------------------------------------- contracted
@@ -537,4 +529,4 @@ def inverse_dynamics_contracted_hessian(
     if method == "autodiff":
         return autodiff.inverse_dynamics_contracted_hessian_autodiff(model, q, qd, qdd, lam, f_ext)
     q, qd, qdd, lam = check_state(model, q=q, qd=qd, qdd=qdd, lam=lam)
-    return _contracted(model, q, qd, qdd, lam, _check_f_ext(model, f_ext))
+    return _contracted(model, q, qd, qdd, lam, check_f_ext(model, f_ext))

@@ -27,6 +27,7 @@ __all__ = [
     "body_poses",
     "joint_transforms",
     "check_state",
+    "check_f_ext",
     "ancestor_mask",
     "space_frames",
 ]
@@ -108,13 +109,20 @@ def inverse_dynamics(
     :mod:`lie_opt.closed` for actuator torques of closed chains.
     """
     q, qd, qdd = check_state(model, q=q, qd=qd, qdd=qdd)
-    if f_ext is not None:
-        f_ext = jnp.asarray(f_ext)
-        if f_ext.shape != (model.n, 6):
-            raise ValueError(f"f_ext: expected shape ({model.n}, 6), got {f_ext.shape}")
+    f_ext = check_f_ext(model, f_ext)
     fp = _forward_pass(model, q, qd, qdd)
     F = _backward_pass(model, fp.X, _body_wrenches(model, fp, f_ext))
     return jnp.einsum("ni,ni->n", model.screws, F) + joint_space_terms(model, q, qd, qdd)
+
+
+def check_f_ext(model: Model, f_ext: ArrayLike | None) -> Array | None:
+    """None, or f_ext as an (n, 6) array of link wrenches; any other shape raises naming it."""
+    if f_ext is None:
+        return None
+    f_ext = jnp.asarray(f_ext)
+    if f_ext.shape != (model.n, 6):
+        raise ValueError(f"f_ext: expected shape ({model.n}, 6), got {f_ext.shape}")
+    return f_ext
 
 
 def joint_space_terms(model: Model, q: Array, qd: Array, qdd: Array) -> Array:

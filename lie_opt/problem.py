@@ -29,7 +29,7 @@ from jax.typing import ArrayLike
 
 from . import derivatives as _derivs
 from . import spline as _spline
-from .dynamics import inverse_dynamics
+from .dynamics import check_f_ext, inverse_dynamics
 from .model import Model, instance_pytree as _pytree
 
 __all__ = ["MinEffortProblem", "TreeDynamics", "CostTerm"]
@@ -60,9 +60,7 @@ class TreeDynamics:
 
     def __init__(self, model: Model, f_ext: ArrayLike | None = None):
         self.model = model
-        self.f_ext = None if f_ext is None else jnp.asarray(f_ext)
-        if self.f_ext is not None and self.f_ext.shape != (model.n, 6):
-            raise ValueError(f"f_ext: expected shape ({model.n}, 6), got {self.f_ext.shape}")
+        self.f_ext = check_f_ext(model, f_ext)
 
     @property
     def num_coordinates(self) -> int:
