@@ -1,7 +1,7 @@
-"""``python -m lie_opt``: the ``lie-opt`` command (see :mod:`lie_opt.cli`)."""
+"""``python -m lie_opt``: the ``lie-opt`` command."""
 
 import sys
 
-from .cli import main
+from lie_opt._src.cli import main
 
 sys.exit(main())

@@ -1,12 +1,16 @@
-"""Shared test set-up: float64 everywhere (STYLE.md), deterministic random states.
+"""Shared test set-up: float64 everywhere, deterministic random states, the two-link lift.
 
 The suite is dominated by XLA compile time, not run time, on the 2-core CI machine, so the
 tests compile with XLA's backend optimisation level 0 (about a third less CPU time). It
 changes results by rounding only (~1e-14, well inside tests/tolerances.py); benchmarks and
-users keep the default. Set LIE_OPT_TEST_XLA_OPT=1 to test with the default optimiser.
+users keep the default, and test_solvers.py::test_solve_with_default_xla_optimization runs a
+solve with it. Set LIE_OPT_TEST_XLA_OPT=1 to run the whole suite with the default optimiser.
 """
 
 import os
+
+# The suite compiles from scratch: no persistent cache (the CLI would otherwise turn one on).
+os.environ.setdefault("LIE_OPT_NO_CACHE", "1")
 
 if os.environ.get("LIE_OPT_TEST_XLA_OPT") != "1":
     flags = os.environ.get("XLA_FLAGS", "")
@@ -16,3 +20,38 @@ if os.environ.get("LIE_OPT_TEST_XLA_OPT") != "1":
 import jax  # noqa: E402  (after XLA_FLAGS)
 
 jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+PI = np.pi
+
+
+# The paper's case study 1 (two-link lift), shared by test_problem.py and test_solvers.py; its
+# Newton solve compiles once per session.
+@pytest.fixture(scope="session")
+def two_link_xml():
+    from importlib import resources
+
+    return str(resources.files("lie_opt.models") / "two_link.xml")
+
+
+@pytest.fixture(scope="session")
+def two_link(two_link_xml):
+    import lie_opt
+
+    return lie_opt.load_mjcf(two_link_xml)
+
+
+@pytest.fixture(scope="session")
+def lift(two_link):
+    import lie_opt
+
+    return lie_opt.MinEffortProblem(two_link, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0)
+
+
+@pytest.fixture(scope="session")
+def newton_solution(lift):
+    import lie_opt
+
+    return lie_opt.solve(lift, "newton")

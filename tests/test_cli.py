@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from lie_opt import cli
+from lie_opt._src import cli
 
 
 def test_run_two_link_newton_writes_results(tmp_path, capsys):

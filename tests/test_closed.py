@@ -9,6 +9,7 @@ import pytest
 
 import lie_opt
 from lie_opt import closed, models
+from lie_opt._src import closure
 from lie_opt.models.generators import four_bar_xml
 from tolerances import TOL, assert_close
 
@@ -33,7 +34,7 @@ def _states(rng, dyn, num, scale=0.3):
 
 
 def _closure_checks(dyn):
-    m, rows = dyn.model, dyn._rows
+    m, rows = dyn.model, dyn.idx_rows
 
     def one(qa, qda, qdda):
         q, qd, qdd, st = dyn.full_state(qa, qda, qdda)
@@ -73,7 +74,7 @@ def test_constraint_jacobian_derivatives_vs_autodiff(arm):
     @jax.jit
     def f(q, u, v, w):
         jet = closed.constraint_jacobian_jet(arm, q, jnp.stack([u, v, w]))
-        fam = closed._jacobian_jet(arm, *closed._loop_list(arm, q), [jnp.stack([u, w]), v[None]])
+        fam = closure.jacobian_jet(arm, *closure.loop_frames(arm, q), [jnp.stack([u, w]), v[None]])
         return (jet, jvp(J, u)(q), jvp(jvp(J, u), v)(q), jvp(jvp(jvp(J, u), v), w)(q),
                 closed.constraint_jacobian_second_derivative(arm, q, v, u),
                 closed.constraint_jacobian_jet(arm, q, jnp.stack([w, u, v]))[7], fam[3])
@@ -154,7 +155,7 @@ def test_redundant_virtual_work_and_minimum_norm(four_bar):
 
     @jax.jit
     def parts(qa, qda, qdda):
-        q, qd, qdd, J, Jp, S = dyn._kinematics(qa, qda, qdda)
+        q, qd, qdd, J, Jp, S = dyn.kinematics(qa, qda, qdda)
         r = lie_opt.inverse_dynamics(model, q, qd, qdd) - dyn.applied
         return r, S, J, dyn.torques(qa, qda, qdda), dyn.constraint_forces(qa, qda, qdda)
 
@@ -211,14 +212,49 @@ def test_bad_input(four_bar, arm):
     dyn = closed.ClosedChainDynamics(arm)
     z = jnp.zeros(3)
     st = jax.jit(dyn.full_state)(jnp.array([0.0, 0.0, np.pi / 2]), z, z)[3]
-    assert int(st) in (closed.ClosureStatus.SINGULAR, closed.ClosureStatus.NOT_CONVERGED)
+    assert int(st) in (lie_opt.Status.SINGULAR_CLOSURE, lie_opt.Status.CLOSURE_NOT_CONVERGED)
     # a rocker-driven crank-rocker cannot close beyond the rocker's range: status, then the solver
     rocker = closed.ClosedChainDynamics(four_bar.replace(actuated=(2,)))
     st_ok, st_bad = (int(jax.jit(rocker.full_state)(jnp.array([a]), z[:1], z[:1])[3]) for a in (0.1, 1.25))
-    assert st_ok == 0 and st_bad in (closed.ClosureStatus.NOT_CONVERGED, closed.ClosureStatus.NON_FINITE)
+    assert st_ok == 0 and st_bad in (lie_opt.Status.CLOSURE_NOT_CONVERGED, lie_opt.Status.NON_FINITE)
     # what solve() does with the closure status of its final iterate (without compiling a solve)
-    from lie_opt.optimize import Status, _closure_status
-
     p = lie_opt.MinEffortProblem(four_bar.replace(actuated=(2,)), [0.0], [1.25], 1.0, 7)
-    st = jax.jit(lambda th: _closure_status(p, th, jnp.int32(Status.CONVERGED)))(p.initial_guess())
-    assert int(st) == Status.SINGULAR_CLOSURE
+    st = jax.jit(lambda th: p.dynamics.closure_status(*p.trajectory(th)))(p.initial_guess())
+    assert int(st) in (lie_opt.Status.CLOSURE_NOT_CONVERGED, lie_opt.Status.NON_FINITE)
+
+
+@pytest.mark.parametrize("case", ["arm", "four_bar_redundant"])
+def test_external_wrench_on_closed_chain_obeys_virtual_work(case, arm, four_bar):
+    """A constant wrench F on a link changes the actuator torques by exactly what virtual work
+    demands: for every independent velocity u, the actuators' extra power (tau_F - tau_0) .
+    qd_actuated(u) equals -F . V_link(u), the link's body twist taken from the world poses along
+    the closed chain (jax.jvp of link_poses through the dependent solve). Static state, so only
+    the load differs. Also: the problem's effort sees the load."""
+    if case == "arm":
+        model, kw = arm, {}
+    else:
+        model, kw = four_bar.replace(actuated=(0, 2)), dict(independent=("crank",), weight=[1.0, 3.0])
+    rng = np.random.default_rng(11)
+    link = model.n - 1
+    F = np.zeros((model.n, 6))
+    F[link] = rng.normal(size=6)
+    dyn0 = closed.ClosedChainDynamics(model, **kw)
+    dynF = closed.ClosedChainDynamics(model, f_ext=F, **kw)
+    qa = _states(rng, dyn0, 1)[0][0]
+    z = jnp.zeros_like(qa)
+    d_tau = jax.jit(dynF.torques)(qa, z, z) - jax.jit(dyn0.torques)(qa, z, z)
+
+    def pose(qa):
+        q = dyn0.full_state(qa, z, z)[0]
+        return lie_opt.link_poses(model, q)[link], q
+
+    for u in np.eye(qa.shape[0]):
+        (T, _), (dT, dq) = jax.jvp(pose, (qa,), (jnp.asarray(u),))
+        V = lie_opt.lie.twist_vee(jnp.linalg.inv(T) @ dT)  # body twist (w, v)
+        power = d_tau @ dq[jnp.asarray(model.actuated)]
+        assert_close(power, -F[link] @ V, "virtual_work", f"{case}: virtual work, u = {u}")
+
+    cs = dict(start=np.asarray(qa), goal=np.asarray(qa) + 0.05, duration=1.0, num_control_points=7)
+    J0 = lie_opt.MinEffortProblem(model, **cs, **kw)
+    JF = lie_opt.MinEffortProblem(model, **cs, f_ext=F, **kw)
+    assert abs(float(JF.cost(JF.initial_guess())) - float(J0.cost(J0.initial_guess()))) > 1e-3

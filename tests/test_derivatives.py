@@ -10,7 +10,6 @@ with the tree walk in scan mode (compile time independent of n): the same jax.ja
 jax.hessian of the same RNEA.
 """
 
-import contextlib
 import functools
 from pathlib import Path
 
@@ -24,9 +23,9 @@ import pytest  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 import lie_opt  # noqa: E402
-from lie_opt import _tree  # noqa: E402
 from lie_opt import autodiff as AD  # noqa: E402
-from lie_opt import derivatives as D  # noqa: E402
+from lie_opt._src import derivatives as D  # noqa: E402
+from lie_opt._src.tree import AUTO_SCAN_THRESHOLD  # noqa: E402
 from lie_opt.models.generators import branched_tree_xml, random_chain_xml  # noqa: E402
 
 from tolerances import assert_close  # noqa: E402
@@ -99,16 +98,6 @@ def states(n: int, seed: int, count: int = 3):
     return tuple(jnp.asarray(a) for a in (q, qd, qdd, lam, f_ext))
 
 
-@contextlib.contextmanager
-def walk_mode(mode: str):
-    old = _tree._mode
-    _tree.set_mode(mode)
-    try:
-        yield
-    finally:
-        _tree.set_mode(old)
-
-
 # ----------------------------------------------------------------------------- jitted passes
 def _analytic(m, q, qd, qdd, lam, f, full):
     tau, J = D.first_order(m, q, qd, qdd, f)
@@ -132,20 +121,19 @@ def _autodiff(m, q, qd, qdd, lam, f, full):
 
 @functools.lru_cache(maxsize=None)
 def _batched(kind: str, mode: str, full: bool):
-    """jit(vmap(...)) over states, model unbatched, traced in the given tree-walk mode (part of
-    the cache key, since the mode is read at trace time)."""
+    """jit(vmap(...)) over states, model unbatched, traced with the given tree walk (the
+    model's static ``tree_walk``, part of the cache key)."""
     fn = _analytic if kind == "analytic" else _autodiff
     g = jax.jit(jax.vmap(functools.partial(fn, full=full), in_axes=(None, 0, 0, 0, 0, 0)))
 
-    def call(*args):
-        with walk_mode(mode):
-            return jax.tree.map(np.asarray, g(*args))
+    def call(m, *args):
+        return jax.tree.map(np.asarray, g(m.replace(tree_walk=mode), *args))
 
     return call
 
 
 def _resolve(mode: str, n: int) -> str:
-    return mode if mode != "auto" else ("scan" if n > _tree.AUTO_SCAN_THRESHOLD else "loop")
+    return mode if mode != "auto" else ("scan" if n > AUTO_SCAN_THRESHOLD else "loop")
 
 
 def analytic(m, args, full=False, mode="auto"):

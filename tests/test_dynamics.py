@@ -2,7 +2,7 @@
 mj_applyFT, and mjx.inverse) as the oracle on the same compiled models, identities as checks.
 
 Every model is compiled once by MuJoCo; lie_opt reads that same ``MjModel``
-(``Model.from_mujoco``), so both sides see the same doubles. MuJoCo's constraint forces (joint
+(``lie_opt.from_mujoco``), so both sides see the same doubles. MuJoCo's constraint forces (joint
 limits, contacts, equality constraints) are switched off with ``mjDSBL_CONSTRAINT`` where states
 leave the joint ranges or loops are open; lie_opt does not model them (they act only when a
 limit is violated or a constraint is active). The Panda is also compared WITH its limits active,
@@ -31,7 +31,6 @@ import pytest  # noqa: E402
 from tolerances import assert_close  # noqa: E402
 
 import lie_opt  # noqa: E402
-from lie_opt import _tree  # noqa: E402
 from lie_opt.models import generators  # noqa: E402
 
 MODELS_DIR = Path(lie_opt.__file__).parent / "models"
@@ -101,7 +100,7 @@ def _xml_case(xml, passive_seed=None):
     mj = mujoco.MjModel.from_xml_string(xml)
     if passive_seed is not None:
         _with_passive_terms(mj, passive_seed)
-    return mj, lie_opt.Model.from_mujoco(mj)
+    return mj, lie_opt.from_mujoco(mj)
 
 
 CASES = {
@@ -144,15 +143,6 @@ def case(name):
     states = _random_states(model, np.random.default_rng(seed), NUM_STATES,
                             inside_limits=name in LIMITS_ON)
     return mj, model, states, _mujoco_reference(mj, model, states)
-
-
-def _call_traced_in_mode(mode, fn, *args):
-    """Call a freshly jitted ``fn`` with the tree walk in ``mode`` while it is traced."""
-    _tree.set_mode(mode)
-    try:
-        return jax.block_until_ready(fn(*args))
-    finally:
-        _tree.set_mode("auto")
 
 
 def _random_states(model, rng, k, inside_limits=False):
@@ -272,10 +262,11 @@ def _identities(model, q, qd, qdd, f_ext):
 
 
 def _batched(fn, model, s, mode, compiler_options=None):
+    walked = model.replace(tree_walk=mode)
     jitted = jax.jit(
-        jax.vmap(lambda q, qd, qdd, f: fn(model, q, qd, qdd, f)), compiler_options=compiler_options
+        jax.vmap(lambda q, qd, qdd, f: fn(walked, q, qd, qdd, f)), compiler_options=compiler_options
     )
-    out = _call_traced_in_mode(mode, jitted, s["q"], s["qd"], s["qdd"], s["f_ext"])
+    out = jax.block_until_ready(jitted(s["q"], s["qd"], s["qdd"], s["f_ext"]))
     return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -313,7 +304,7 @@ def test_models_are_what_the_cases_claim():
 def test_load_mjcf_path_equals_from_mujoco():
     path = MODELS_DIR / "two_link.xml"
     a = lie_opt.load_mjcf(path)
-    b = lie_opt.Model.from_mujoco(mujoco.MjModel.from_xml_path(str(path)))
+    b = lie_opt.from_mujoco(mujoco.MjModel.from_xml_path(str(path)))
     for field in ("screws", "home", "inertias", "gravity"):
         assert_close(getattr(a, field), getattr(b, field), "lie_identity", field)
 

@@ -13,7 +13,7 @@ import pytest  # noqa: E402
 import scipy.linalg  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from lie_opt import lie as _lie  # noqa: E402
+from lie_opt._src import lie as _lie  # noqa: E402
 
 from tolerances import assert_close  # noqa: E402
 

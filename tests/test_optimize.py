@@ -1,4 +1,4 @@
-"""The minimum-effort problem and its solvers (issue 4): derivatives of the cost, the paper's
+"""The minimum-effort problem and its solvers: derivatives of the cost, the paper's
 two-link lift, MuJoCo replay of the optimized torques, batches against solo solves."""
 
 from importlib import resources

@@ -1,4 +1,4 @@
-"""Reliability (issue 7): the modified Newton direction on indefinite Hessians, line searches
+"""Reliability: the modified Newton direction on indefinite Hessians, line searches
 that cannot decrease, a start at the optimum, and property-based invariants of the dynamics."""
 
 from importlib import resources
@@ -13,7 +13,8 @@ from hypothesis import HealthCheck, given, settings
 import lie_opt
 from lie_opt import lie
 from lie_opt.models.generators import random_chain_xml
-from lie_opt.optimize import Status, _backtrack, _modified_newton_direction
+from lie_opt._src.solvers import backtrack, modified_newton_direction
+from lie_opt.optimize import Status
 from tolerances import TOL, assert_close
 
 PI = np.pi
@@ -34,7 +35,7 @@ def test_modified_newton_direction_descends_on_indefinite_hessians(seed):
     lam = rng.normal(size=P) * 10.0 ** rng.uniform(-6, 3, P)  # mixed signs, wide range
     H = Q @ np.diag(lam) @ Q.T
     g = rng.normal(size=P)
-    d = np.asarray(_modified_newton_direction(jnp.asarray(H), jnp.asarray(g), 1e-10))
+    d = np.asarray(modified_newton_direction(jnp.asarray(H), jnp.asarray(g), 1e-10))
     assert g @ d < 0
     if np.all(lam > 1e-8 * np.max(np.abs(lam))):  # positive definite: the plain Newton step
         np.testing.assert_allclose(d, -np.linalg.solve(H, g), rtol=1e-6)
@@ -44,7 +45,7 @@ def test_line_search_reports_failure_when_no_decrease_exists():
     f = lambda x: jnp.sum(x**2)
     x = jnp.array([1.0, -2.0])
     ascent = 2 * x  # the gradient itself: f increases for every step size
-    a, _, ok = _backtrack(f, x, f(x), -jnp.sum(ascent * ascent), ascent, jnp.array(1.0), 30)
+    a, _, ok = backtrack(f, x, f(x), -jnp.sum(ascent * ascent), ascent, jnp.array(1.0), 30)
     assert not bool(ok)
 
 
@@ -55,9 +56,12 @@ def test_problem_started_at_its_optimum_converges_at_iteration_zero(two_link):
     assert again.converged and int(again.iterations) <= 1
 
 
-def test_nan_start_is_reported_not_raised_under_throw_false(two_link):
+def test_nan_start_is_refused_eagerly_and_reported_under_jit(two_link):
     p = lie_opt.MinEffortProblem(two_link, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0)
-    r = lie_opt.solve(p.with_boundary(start=jnp.array([jnp.nan, 0.0])), throw=False)
+    with pytest.raises(ValueError, match="start: contains NaN"):
+        p.with_boundary(start=jnp.array([jnp.nan, 0.0]))
+    solve = jax.jit(lambda s: lie_opt.solve(p.with_boundary(start=s), throw=False))
+    r = solve(jnp.array([jnp.nan, 0.0]))
     assert int(r.status) == Status.NON_FINITE
 
 

@@ -1,4 +1,4 @@
-"""solve_batch across devices (issue 8): on 4 CPU devices simulated in a fresh process, the
+"""solve_batch across devices: on 4 CPU devices simulated in a fresh process, the
 sharded batch (padded to a multiple of 4) equals the unsharded one, in the caller's order."""
 
 import subprocess

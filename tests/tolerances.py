@@ -64,6 +64,38 @@ TOL = {
     # the torque is held constant over each step (midpoint value) and the stiff-but-soft loop
     # constraint yields a little; measured max joint error 7.2e-6 rad over 1 s (1000 steps).
     "mujoco_replay": 1e-4,
+    # forward_dynamics against MuJoCo's mj_forward qacc: both solve M qacc = tau - c with a
+    # factorization of M (Cholesky here, MuJoCo's sparse LDL there), cond(M) up to ~1e4 for the
+    # random chains: eps * cond * |qdd| headroom, as for "forward_inverse_roundtrip".
+    "fd_vs_mj_forward": 1e-9,
+    # B-splines (lie_opt.spline) against scipy.interpolate.BSpline: both are Cox-de Boor in
+    # float64; relative to the largest entry of each derivative order (d2/ds2 entries grow like
+    # d^2 (K - d)^2).
+    "spline_basis": 1e-12,
+    # Gauss-Legendre quadrature of exact polynomials: a sum of N positive terms, O(N eps).
+    "spline_quadrature": 1e-13,
+    # Boundary conditions: a 3x3 triangular solve and its product back; relative to
+    # sum_j |D^r B_j| |c_j| / T^r, the size of the terms that cancel in D^r q at the end.
+    "spline_boundary": 1e-12,
+    # Central finite difference with h = 1e-5 of the spline effort: truncation O(h^2), round-off
+    # O(eps / h).
+    "spline_fd": 1e-7,
+    # The modified Newton direction against -Q diag(1/max(|lam|, floor)) Q^T g with the test's Q:
+    # eigh of H (entries ~500, rounding ~1e-13) moves the eigenvectors by ~1e-13 / gap (gap
+    # >= 1e-3); the floored directions amplify that by up to 1/floor = 2e7 relative to the
+    # others: ~1e-11 of max|d|, 1e-9 leaves room.
+    "newton_direction": 1e-9,
+    # bfgs_update against the textbook formula and the secant condition: a few 5x5 products
+    # with O(10)-conditioned factors.
+    "bfgs_update": 1e-12,
+    # Not a closeness tolerance: the bound C in |g_{k+1}| <= C |g_k|^2 over Newton's last three
+    # iterations on the two-link lift. Measured C = 2.7e-3, 2.9e-3, 3.0e-3 (|g| 14.7 -> 0.59 ->
+    # 1.0e-3 -> 3.0e-9); 10x headroom. Linear convergence at rate r gives r / |g_k|, far above it.
+    "newton_quadratic": 3e-2,
+    # The same Newton solve compiled at XLA's default optimisation level and at level 0 (the
+    # suite's): results differ by rounding (~1e-14 per sample), the optimum by ~cond(H) times
+    # that, as for "optimum_analytic_vs_autodiff".
+    "xla_opt_level": 1e-9,
 }
 
 

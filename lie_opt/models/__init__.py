@@ -1,4 +1,4 @@
-"""The paper's mechanisms as MJCF files, their loaders, and the case studies (DESIGN.md).
+"""The paper's mechanisms as MJCF files, their loaders, and the case studies.
 
     two_link()      planar 2-link arm (case study 1)
     closed_chain()  PHANToM-like parallelogram arm, exactly actuated (case study 2, Fig. 2)
@@ -19,8 +19,8 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from ..mjcf import load_mjcf
-from ..model import Model
+from .._src.mjcf import load_mjcf
+from .._src.model import Model
 
 __all__ = ["two_link", "closed_chain", "rower", "case_study", "CASE_STUDIES", "path", "keyframe"]
 

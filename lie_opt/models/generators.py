@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._src.mjcf import quat_to_matrix
+
 __all__ = [
     "random_chain_xml",
     "branched_tree_xml",
@@ -79,17 +81,6 @@ def _random_quat(rng: np.random.Generator) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def _planar_quat(angle: float) -> np.ndarray:
     """Quaternion of a rotation by ``angle`` about (0, -1, 0) (counterclockwise in the x-z view)."""
     return np.array([np.cos(angle / 2), 0.0, -np.sin(angle / 2), 0.0])
@@ -110,7 +101,7 @@ def _random_inertial(
     mass = rng.uniform(*mass_range)
     s = mass * rng.uniform(*spread_range, size=3)
     principal = np.array([s[1] + s[2], s[0] + s[2], s[0] + s[1]])
-    rot = _quat_to_mat(_random_quat(rng))
+    rot = quat_to_matrix(_random_quat(rng))
     inertia = rot @ np.diag(principal) @ rot.T
     com = rng.uniform(-com_scale, com_scale, size=3)
     full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]

@@ -25,6 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
+from . import lie
 from .model import LoopClosure, Model
 
 __all__ = ["load_mjcf", "load_urdf", "from_mujoco"]
@@ -129,20 +130,16 @@ def from_mujoco(mj, *, actuated: Sequence[str] | None = None) -> Model:
 # ----------------------------------------------------------------------------- pieces
 def _pose(pos, quat) -> np.ndarray:
     T = np.eye(4)
-    T[:3, :3] = _quat_to_mat(np.asarray(quat, dtype=np.float64))
+    T[:3, :3] = quat_to_matrix(np.asarray(quat, dtype=np.float64))
     T[:3, 3] = pos
     return T
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a MuJoCo quaternion (w, x, y, z), by MuJoCo's own conversion."""
+    R = np.zeros(9)
+    _mujoco().mju_quat2Mat(R, np.asarray(q, dtype=np.float64) / np.linalg.norm(q))
+    return R.reshape(3, 3)
 
 
 def _screw(mj, mujoco, j: int) -> np.ndarray:
@@ -154,13 +151,8 @@ def _screw(mj, mujoco, j: int) -> np.ndarray:
 
 
 def _exp_screw(S: np.ndarray, theta: float) -> np.ndarray:
-    from scipy.linalg import expm
-
-    X = np.zeros((4, 4))
-    w, v = S[:3], S[3:]
-    X[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
-    X[:3, 3] = v
-    return expm(X * theta)
+    """exp([S] theta) (4, 4) as a numpy array (docs/spatial_algebra.md §2)."""
+    return np.asarray(lie.exp(np.asarray(S, dtype=np.float64) * theta))
 
 
 def _body_inertia(mj, b: int, T_link_body: np.ndarray) -> np.ndarray:
@@ -168,7 +160,7 @@ def _body_inertia(mj, b: int, T_link_body: np.ndarray) -> np.ndarray:
     m = float(mj.body_mass[b])
     if m == 0.0 and not np.any(mj.body_inertia[b]):
         return np.zeros((6, 6))
-    R = _quat_to_mat(mj.body_iquat[b])
+    R = quat_to_matrix(mj.body_iquat[b])
     Ic = R @ np.diag(mj.body_inertia[b]) @ R.T
     r = np.asarray(mj.body_ipos[b], dtype=np.float64)
     rh = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])

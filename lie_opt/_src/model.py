@@ -13,7 +13,6 @@ for a unit axis a through the point p; prismatic: (0, a)). Parent index -1 is th
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Literal, Sequence
 
 import jax
@@ -21,61 +20,31 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from .pytree import pytree_dataclass, replace, static_field
+from .tree import WALKS
+
 JointKind = Literal["revolute", "prismatic"]
 JOINT_KINDS: tuple[str, ...] = ("revolute", "prismatic")
 
 __all__ = ["Model", "LoopClosure", "JOINT_KINDS"]
 
 
-def _dataclass_pytree(cls):
-    """Frozen dataclass registered as a pytree: a field is a leaf iff it is marked ``array``."""
-    cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
-    fields = dataclasses.fields(cls)
-    data = [f.name for f in fields if f.metadata.get("array", False)]
-    meta = [f.name for f in fields if not f.metadata.get("array", False)]
-    return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
-
-
-def instance_pytree(cls):
-    """Register a class whose instance fields are split into array leaves (``_leaves``) and
-    static metadata (everything else); unflattening bypasses ``__init__``."""
-
-    def flatten(obj):
-        leaves = tuple(getattr(obj, k) for k in cls._leaves)
-        static = tuple((k, v) for k, v in vars(obj).items() if k not in cls._leaves)
-        return leaves, static
-
-    def unflatten(static, leaves):
-        obj = object.__new__(cls)
-        for k, v in static:
-            object.__setattr__(obj, k, v)
-        for k, v in zip(cls._leaves, leaves):
-            object.__setattr__(obj, k, v)
-        return obj
-
-    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
-    return cls
-
-
-def _array_field():
-    return dataclasses.field(metadata={"array": True})
-
-
-@_dataclass_pytree
+@pytree_dataclass
 class LoopClosure:
     """A cut of a closed chain: frame A on ``link_a`` must coincide with frame B on ``link_b``.
 
     ``kind`` is "connect" (positions coincide: 3 rows) or "weld" (whole frames coincide: 6 rows).
     ``frame_a`` = T_linka_A and ``frame_b`` = T_linkb_B are fixed (4, 4) offsets; a link index of
-    -1 is the world. The residual is h = log(T_world_A^-1 T_world_B) (THEORY.md section 7).
+    -1 is the world. The residual is log(T_world_A^-1 T_world_B) for a weld and the position of B
+    in frame A for a connect (docs/closed_chains.md §1).
     """
 
-    link_a: int
-    link_b: int
-    kind: str
-    name: str
-    frame_a: Array = _array_field()
-    frame_b: Array = _array_field()
+    link_a: int = static_field()
+    link_b: int = static_field()
+    kind: str = static_field()
+    name: str = static_field()
+    frame_a: Array
+    frame_b: Array
 
     @property
     def rows(self) -> tuple[int, ...]:
@@ -83,7 +52,7 @@ class LoopClosure:
         return (3, 4, 5) if self.kind == "connect" else (0, 1, 2, 3, 4, 5)
 
 
-@_dataclass_pytree
+@pytree_dataclass
 class Model:
     """A tree of links joined by 1-dof joints (plus optional loop closures).
 
@@ -91,25 +60,29 @@ class Model:
     (the generalized inertia G_i of link i in frame i, eq. [20]), ``gravity`` (3,) in the world
     frame. ``body_link``/``body_offset`` map each source (e.g. MuJoCo) body to the link that carries
     it and its fixed frame there, so wrenches and closures can be given per body.
+    ``tree_walk`` ("auto", "loop" or "scan", static) says how the recursions are traced: an
+    unrolled loop (fast to run) or a ``lax.scan`` over links (compile time independent of n);
+    "auto" unrolls up to 16 links.
     """
 
-    parents: tuple[int, ...]
-    joint_kinds: tuple[str, ...]
-    joint_names: tuple[str, ...]
-    actuated: tuple[int, ...]
-    body_names: tuple[str, ...]
-    body_link: tuple[int, ...]
-    screws: Array = _array_field()
-    home: Array = _array_field()
-    inertias: Array = _array_field()
-    gravity: Array = _array_field()
-    body_offset: Array = _array_field()
-    loops: tuple[LoopClosure, ...] = _array_field()
-    armature: Array = _array_field()
-    damping: Array = _array_field()
-    stiffness: Array = _array_field()
-    springref: Array = _array_field()
-    joint_range: Array = _array_field()
+    parents: tuple[int, ...] = static_field()
+    joint_kinds: tuple[str, ...] = static_field()
+    joint_names: tuple[str, ...] = static_field()
+    actuated: tuple[int, ...] = static_field()
+    body_names: tuple[str, ...] = static_field()
+    body_link: tuple[int, ...] = static_field()
+    tree_walk: str = static_field()
+    screws: Array
+    home: Array
+    inertias: Array
+    gravity: Array
+    body_offset: Array
+    loops: tuple[LoopClosure, ...]
+    armature: Array
+    damping: Array
+    stiffness: Array
+    springref: Array
+    joint_range: Array
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -133,6 +106,7 @@ class Model:
         stiffness: np.ndarray | None = None,
         springref: np.ndarray | None = None,
         joint_range: np.ndarray | None = None,
+        tree_walk: str = "auto",
     ) -> "Model":
         """Validate and freeze a model. Raises ValueError naming the offending argument.
 
@@ -141,6 +115,8 @@ class Model:
         (q - springref)); they default to zero. ``joint_range`` (n, 2) defaults to (-inf, inf)
         and is used only by the optimizer's joint-limit penalty.
         """
+        if tree_walk not in WALKS:
+            raise ValueError(f"tree_walk: expected one of {WALKS}, got {tree_walk!r}")
         parents = tuple(int(p) for p in parents)
         n = len(parents)
         if n == 0:
@@ -214,6 +190,7 @@ class Model:
             actuated=actuated,
             body_names=body_names,
             body_link=body_link,
+            tree_walk=tree_walk,
             loops=tuple(loops),
             screws=jnp.asarray(screws),
             home=jnp.asarray(home),
@@ -226,13 +203,6 @@ class Model:
             springref=jnp.asarray(springref),
             joint_range=jnp.asarray(joint_range),
         )
-
-    @classmethod
-    def from_mujoco(cls, mjmodel, **kwargs) -> "Model":
-        """Build from a compiled ``mujoco.MjModel`` (see :func:`lie_opt.load_mjcf`)."""
-        from .mjcf import from_mujoco
-
-        return from_mujoco(mjmodel, **kwargs)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -261,14 +231,11 @@ class Model:
         except ValueError:
             raise ValueError(f"unknown joint {name!r}; joints are {self.joint_names}") from None
 
-    def body_index(self, name: str) -> int:
-        try:
-            return self.body_names.index(name)
-        except ValueError:
-            raise ValueError(f"unknown body {name!r}; bodies are {self.body_names}") from None
-
     def replace(self, **changes) -> "Model":
-        return dataclasses.replace(self, **changes)
+        """A copy with ``changes`` (not re-validated), e.g. ``model.replace(tree_walk="scan")``."""
+        if "tree_walk" in changes and changes["tree_walk"] not in WALKS:
+            raise ValueError(f"tree_walk: expected one of {WALKS}, got {changes['tree_walk']!r}")
+        return replace(self, **changes)
 
     def __repr__(self) -> str:
         kinds = "".join("R" if k == "revolute" else "P" for k in self.joint_kinds)

@@ -3,35 +3,33 @@
 ``forward_walk`` visits links root-to-leaves, each seeing its parent's output;
 ``backward_walk`` visits leaves-to-root, each seeing the sum of what its children sent it.
 Both run either as a static Python loop (fastest to run for small trees; XLA sees straight-line
-code) or as a ``lax.scan`` over links (compile time independent of n), chosen by ``mode``.
+code) or as a ``lax.scan`` over links (compile time independent of n), as the model's static
+``tree_walk`` field says ("loop", "scan", or "auto": loop up to ``AUTO_SCAN_THRESHOLD`` links).
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+if TYPE_CHECKING:
+    from .model import Model
+
 PyTree = Any
 
+WALKS = ("auto", "loop", "scan")
 # "auto": Python loop up to this many links, lax.scan beyond (compile time grows with an
-# unrolled loop; see benchmarks/).
+# unrolled loop).
 AUTO_SCAN_THRESHOLD = 16
-_mode = "auto"
 
 
-def set_mode(mode: str) -> None:
-    """Choose how tree walks are traced: "loop", "scan" or "auto" (affects later traces only)."""
-    global _mode
-    if mode not in ("loop", "scan", "auto"):
-        raise ValueError(f"mode: expected 'loop', 'scan' or 'auto', got {mode!r}")
-    _mode = mode
-
-
-def _use_scan(n: int) -> bool:
-    return _mode == "scan" or (_mode == "auto" and n > AUTO_SCAN_THRESHOLD)
+def uses_scan(model: "Model") -> bool:
+    """Whether the model's walks are traced as ``lax.scan`` (else as an unrolled loop)."""
+    mode, n = model.tree_walk, model.n
+    return mode == "scan" or (mode == "auto" and n > AUTO_SCAN_THRESHOLD)
 
 
 def _index(tree: PyTree, i) -> PyTree:
@@ -39,14 +37,14 @@ def _index(tree: PyTree, i) -> PyTree:
 
 
 def forward_walk(
-    parents: tuple[int, ...],
+    model: "Model",
     step: Callable[[PyTree, PyTree], PyTree],
     base: PyTree,
     xs: PyTree,
 ) -> PyTree:
     """out_i = step(out_parent(i), xs_i) with out_{-1} = base; returns outputs stacked (n, ...)."""
-    n = len(parents)
-    if not _use_scan(n):
+    parents, n = model.parents, model.n
+    if not uses_scan(model):
         outs: list[PyTree] = []
         for i, p in enumerate(parents):
             outs.append(step(base if p < 0 else outs[p], _index(xs, i)))
@@ -66,15 +64,15 @@ def forward_walk(
 
 
 def backward_walk(
-    parents: tuple[int, ...],
+    model: "Model",
     step: Callable[[PyTree, PyTree], tuple[PyTree, PyTree]],
     zero: PyTree,
     xs: PyTree,
 ) -> PyTree:
     """(out_i, up_i) = step(sum of up_c over children c of i, xs_i), leaves first; ``zero`` is
     the empty sum. Returns out stacked (n, ...) in link order."""
-    n = len(parents)
-    if not _use_scan(n):
+    parents, n = model.parents, model.n
+    if not uses_scan(model):
         acc: list[PyTree] = [zero] * n
         outs: list[PyTree] = [None] * n
         for i in reversed(range(n)):

@@ -1,5 +1,5 @@
-"""Recursive Newton-Euler inverse dynamics on SE(3), and what follows from it (THEORY.md
-section 2; paper eqs. [21]-[25]): mass matrix, bias and gravity torques, forward dynamics,
+"""Recursive Newton-Euler inverse dynamics on SE(3), and what follows from it (docs/dynamics.md
+§2-§3; paper eqs. [21]-[25]): mass matrix, bias and gravity torques, forward dynamics,
 forward kinematics. Every function is written for one state; batch with ``jax.vmap``.
 """
 
@@ -14,7 +14,8 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from . import lie
-from ._tree import backward_walk, forward_walk
+from .tree import backward_walk, forward_walk
+from .checks import check_f_ext, check_state
 from .model import Model
 
 __all__ = [
@@ -25,11 +26,6 @@ __all__ = [
     "forward_dynamics",
     "link_poses",
     "body_poses",
-    "joint_transforms",
-    "check_state",
-    "check_f_ext",
-    "ancestor_mask",
-    "space_frames",
 ]
 
 
@@ -39,19 +35,6 @@ class ForwardPass(NamedTuple):
     X: Array  # (n, 6, 6) Ad_{T_i^-1}: parent-frame twists -> frame i
     V: Array  # (n, 6) body twist of link i
     A: Array  # (n, 6) body acceleration of link i (gravity included as a base acceleration)
-
-
-def check_state(model: Model, **arrays: ArrayLike) -> tuple[Array, ...]:
-    """Check at trace time that each named argument has shape (n,) and a float dtype."""
-    out = []
-    for name, a in arrays.items():
-        a = jnp.asarray(a)
-        if a.shape != (model.n,):
-            raise ValueError(f"{name}: expected shape ({model.n},) for this model, got {a.shape}")
-        if not jnp.issubdtype(a.dtype, jnp.floating):
-            raise ValueError(f"{name}: expected a floating dtype, got {a.dtype}")
-        out.append(a)
-    return tuple(out)
 
 
 def joint_transforms(model: Model, q: Array) -> Array:
@@ -72,7 +55,7 @@ def _forward_pass(model: Model, q: Array, qd: Array, qdd: Array) -> ForwardPass:
         A = X_i @ A_p + lie.ad(V) @ S_i * qd_i + S_i * qdd_i
         return V, A
 
-    V, A = forward_walk(model.parents, step, base, (X, model.screws, qd, qdd))
+    V, A = forward_walk(model, step, base, (X, model.screws, qd, qdd))
     return ForwardPass(X, V, A)
 
 
@@ -93,7 +76,7 @@ def _backward_pass(model: Model, X: Array, f: Array) -> Array:
         F = from_children + f_i
         return F, X_i.T @ F
 
-    return backward_walk(model.parents, step, jnp.zeros(6, f.dtype), (X, f))
+    return backward_walk(model, step, jnp.zeros(6, f.dtype), (X, f))
 
 
 def inverse_dynamics(
@@ -115,16 +98,6 @@ def inverse_dynamics(
     return jnp.einsum("ni,ni->n", model.screws, F) + joint_space_terms(model, q, qd, qdd)
 
 
-def check_f_ext(model: Model, f_ext: ArrayLike | None) -> Array | None:
-    """None, or f_ext as an (n, 6) array of link wrenches; any other shape raises naming it."""
-    if f_ext is None:
-        return None
-    f_ext = jnp.asarray(f_ext)
-    if f_ext.shape != (model.n, 6):
-        raise ValueError(f"f_ext: expected shape ({model.n}, 6), got {f_ext.shape}")
-    return f_ext
-
-
 def joint_space_terms(model: Model, q: Array, qd: Array, qdd: Array) -> Array:
     """Armature, damping and spring torques, as MuJoCo adds them to its inverse dynamics."""
     return (
@@ -133,13 +106,14 @@ def joint_space_terms(model: Model, q: Array, qd: Array, qdd: Array) -> Array:
 
 
 def gravity_torques(model: Model, q: ArrayLike) -> Array:
-    """tau_g(q) = RNEA(q, 0, 0): torques that hold the model still against gravity."""
+    """tau_g(q) = RNEA(q, 0, 0): torques that hold the model still against gravity (and the
+    joint springs, stiffness (q - springref))."""
     z = jnp.zeros_like(jnp.asarray(q))
     return inverse_dynamics(model, q, z, z)
 
 
 def bias_torques(model: Model, q: ArrayLike, qd: ArrayLike) -> Array:
-    """c(q, qd) = RNEA(q, qd, 0): Coriolis, centrifugal and gravity torques."""
+    """c(q, qd) = RNEA(q, qd, 0): Coriolis, centrifugal, gravity, damping and spring torques."""
     return inverse_dynamics(model, q, qd, jnp.zeros_like(jnp.asarray(qd)))
 
 
@@ -170,7 +144,7 @@ def link_poses(model: Model, q: ArrayLike) -> Array:
     (q,) = check_state(model, q=q)
     T = joint_transforms(model, q)
     eye = jnp.eye(4, dtype=T.dtype)
-    return forward_walk(model.parents, lambda T_p, T_i: T_p @ T_i, eye, T)
+    return forward_walk(model, lambda T_p, T_i: T_p @ T_i, eye, T)
 
 
 def ancestor_mask(model: Model) -> np.ndarray:

@@ -1,24 +1,17 @@
 """The minimum-effort trajectory problem: cost, gradient and Hessian in the spline parameters
-(paper Section II and eqs. [2], [6], [8], [9]; THEORY.md sections 5-6).
+(docs/optimization.md §1-§2; paper Section II and eqs. [2], [6], [8], [9]).
 
     J(theta) = integral_0^T [ tau^T W tau + user terms + soft limit penalties ] dt  (+ time penalty)
 
 with q(t) a B-spline whose middle control points (and, for free final time, log T/T0) are
 theta. Per quadrature sample the cost is a small function L(x, tau, T) of x = (q, qd, qdd),
-differentiated by autodiff; the torques tau(x) and their derivatives come from the analytic
-recursions (or their autodiff twins), and the chain rule is assembled per sample, vmapped over
-the samples and summed:
-
-    grad = sum_k U_k^T g_k,   Hess = sum_k U_k^T H_k U_k (+ the curvature of u_k(theta)),
-    H_k = L_xx + L_xtau D + D^T L_taux + D^T L_tautau D + L_tau . d2tau/dx2,
-
-where D = dtau/dx and the last term is the contracted second-order pass (dropped by
-Gauss-Newton).
+differentiated by autodiff; the torques tau(x) and their derivatives come from the problem's
+:class:`~lie_opt.Dynamics`, and the chain rule is assembled per sample, vmapped over the
+samples and summed.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Callable, Sequence
 
 import jax
@@ -27,126 +20,83 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from . import derivatives as _derivs
 from . import spline as _spline
-from .dynamics import check_f_ext, inverse_dynamics
-from .model import Model, instance_pytree as _pytree
+from .checks import check_weight
+from .closed_dynamics import ClosedChainDynamics
+from .interface import Dynamics, check_derivatives
+from .model import Model
+from .pytree import pytree_dataclass, replace, set_fields, static_field
+from .tree_dynamics import TreeDynamics
 
-__all__ = ["MinEffortProblem", "TreeDynamics", "CostTerm"]
+__all__ = ["MinEffortProblem", "CostTerm"]
 
 CostTerm = Callable[[Array, Array, Array, Array, Array], Array]
 """A user cost density f(t, q, qd, qdd, tau) -> scalar, integrated over [0, T]."""
 
-DERIVATIVES = ("analytic", "autodiff")
 HESSIANS = ("exact", "gauss_newton")
-
-
-def _check_derivatives(derivatives: str) -> None:
-    if derivatives not in DERIVATIVES:
-        raise ValueError(f"derivatives: expected one of {DERIVATIVES}, got {derivatives!r}")
-
-
-@_pytree
-class TreeDynamics:
-    """Torques of an open chain or tree: tau = RNEA(q, qd, qdd) on every joint (eqs. [21]-[25]).
-
-    The interface every dynamics the problem accepts provides (see also
-    :class:`lie_opt.closed.ClosedChainDynamics`): ``num_coordinates`` (spline joints),
-    ``num_torques``, ``torques``, ``torques_and_jacobian``, ``contracted_hessian``,
-    ``full_state``, ``status``.
-    """
-
-    _leaves = ("model", "f_ext")
-
-    def __init__(self, model: Model, f_ext: ArrayLike | None = None):
-        self.model = model
-        self.f_ext = check_f_ext(model, f_ext)
-
-    @property
-    def num_coordinates(self) -> int:
-        return self.model.n
-
-    @property
-    def num_torques(self) -> int:
-        return self.model.n
-
-    @property
-    def torque_names(self) -> tuple[str, ...]:
-        return self.model.joint_names
-
-    def torques(self, q: Array, qd: Array, qdd: Array) -> Array:
-        return inverse_dynamics(self.model, q, qd, qdd, self.f_ext)
-
-    def torques_and_jacobian(self, q, qd, qdd, derivatives: str = "analytic"):
-        """(tau (n,), dtau/dx (n, 3n)); analytic = jax.jacfwd of :meth:`torques` in x."""
-        if derivatives == "analytic":
-            return _derivs.first_order(self.model, q, qd, qdd, self.f_ext)
-        return _torques_and_jacobian_autodiff(self, q, qd, qdd)
-
-    def contracted_hessian(self, q, qd, qdd, lam, derivatives: str = "analytic") -> Array:
-        """lam^T d2tau/dx2 (3n, 3n); analytic = jax.hessian(lambda x: lam @ tau(x))."""
-        if derivatives == "analytic":
-            return _derivs.inverse_dynamics_contracted_hessian(
-                self.model, q, qd, qdd, lam, self.f_ext
-            )
-        return _contracted_hessian_autodiff(self, q, qd, qdd, lam)
-
-    def full_state(self, q, qd, qdd):
-        """All joints' (q, qd, qdd) and a status code (0 = fine) from the spline coordinates."""
-        return q, qd, qdd, jnp.zeros((), jnp.int32)
 
 
 def _split(x: Array, n: int) -> tuple[Array, Array, Array]:
     return x[:n], x[n : 2 * n], x[2 * n :]
 
 
-def _torques_and_jacobian_autodiff(dyn, q, qd, qdd):
-    n = q.shape[0]
-    f = lambda x: dyn.torques(*_split(x, n))
-    x = jnp.concatenate([q, qd, qdd])
-    return f(x), jax.jacfwd(f)(x)
-
-
-def _contracted_hessian_autodiff(dyn, q, qd, qdd, lam):
-    n = q.shape[0]
-    x = jnp.concatenate([q, qd, qdd])
-    return jax.hessian(lambda x: lam @ dyn.torques(*_split(x, n)))(x)
-
-
 def _boundary(name: str, value: ArrayLike, n: int) -> Array:
-    """(n,) -> (3, n) with zero qd, qdd; (3, n) as is; anything else raises naming ``name``."""
+    """(n,) -> (3, n) with zero qd, qdd; (3, n) as is; anything else raises naming ``name``.
+    Concrete values must be finite (traced ones are checked by the solver's status)."""
     a = jnp.asarray(value, dtype=float)
     if a.shape == (n,):
         a = jnp.concatenate([a[None], jnp.zeros((2, n), a.dtype)])
     if a.shape != (3, n):
         raise ValueError(f"{name}: expected shape ({n},) or (3, {n}) = (q, qd, qdd), got {a.shape}")
+    if not isinstance(a, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(a))):
+        raise ValueError(f"{name}: contains NaN or inf")
     return a
 
 
-@_pytree
+def _duration(name: str, value: ArrayLike) -> Array:
+    """A scalar duration; a concrete one must be positive and finite."""
+    T = jnp.asarray(value, dtype=float)
+    if T.shape != ():
+        raise ValueError(f"{name}: expected a scalar, got shape {T.shape}")
+    if not isinstance(T, jax.core.Tracer) and not (np.isfinite(float(T)) and float(T) > 0):
+        raise ValueError(f"{name}: must be a positive finite number, got {float(T)}")
+    return T
+
+
+@pytree_dataclass
 class MinEffortProblem:
     """Minimum-effort motion between two states (paper Section II), B-spline parametrized.
 
     Args:
       model: a :class:`lie_opt.Model` (a closed chain if it has loop closures).
-      start, goal: (n,) positions or (3, n) rows (q, qd, qdd) at t = 0 and t = T, of the spline
-        coordinates (every joint for trees; the independent joints for closed chains).
+      start, goal: (nc,) positions or (3, nc) rows (q, qd, qdd) at t = 0 and t = T, of the
+        spline coordinates (every joint for trees; the independent joints for closed chains).
       duration: T > 0 (the initial value when ``free_time``).
       num_control_points, degree, nodes_per_span: the spline (eqs. [5]-[7]) and quadrature.
       weight: W, (m,) diagonal or (m, m) positive definite, for tau^T W tau (default identity).
       terms: extra cost densities f(t, q, qd, qdd, tau) -> scalar, integrated over time.
       free_time: optimize the duration too, T = duration * exp(theta[-1]), with cost
-        ``time_weight * T`` added (the paper's suggestion, [24]).
+        ``time_weight * T`` added.
       torque_limits: (m,) |tau_i| bounds, enforced softly by ``limit_weight * relu(|tau| - lim)^2``.
-      joint_limits: use the model's joint ranges as soft bounds on q (same penalty).
-      dynamics: override the torque model (default: TreeDynamics for trees, and
-        ClosedChainDynamics for models with loops, with ``closed_kwargs``).
+      joint_limits: use the coordinates' ranges as soft bounds on q (same penalty).
+      f_ext: optional (n, 6) constant wrenches on the links (each in its link's frame).
+      dynamics: a :class:`lie_opt.Dynamics` to use instead of the default (a
+        :class:`TreeDynamics` for trees, a :class:`ClosedChainDynamics` with ``closed_kwargs``
+        for models with loops).
     """
 
-    _leaves = (
-        "dynamics", "spline", "start", "goal", "duration", "weight", "time_weight",
-        "torque_limits", "joint_range", "limit_weight",
-    )
+    dynamics: Dynamics
+    spline: _spline.Spline
+    start: Array  # (3, nc)
+    goal: Array  # (3, nc)
+    duration: Array  # ()
+    weight: Array  # (m, m)
+    time_weight: Array  # ()
+    torque_limits: Array  # (m,), inf where unbounded
+    joint_range: Array  # (nc, 2)
+    limit_weight: Array  # ()
+    terms: tuple[CostTerm, ...] = static_field()
+    free_time: bool = static_field()
 
     def __init__(
         self,
@@ -166,57 +116,46 @@ class MinEffortProblem:
         joint_limits: bool = False,
         limit_weight: float = 1e4,
         f_ext: ArrayLike | None = None,
-        dynamics=None,
+        dynamics: Dynamics | None = None,
         **closed_kwargs,
     ):
         if dynamics is None:
             if model.is_closed:
-                from .closed import ClosedChainDynamics
-
-                dynamics = ClosedChainDynamics(model, **closed_kwargs)
+                dynamics = ClosedChainDynamics(model, f_ext=f_ext, **closed_kwargs)
             else:
                 if closed_kwargs:
                     raise ValueError(f"unexpected arguments for an open chain: {sorted(closed_kwargs)}")
                 dynamics = TreeDynamics(model, f_ext)
-        self.dynamics = dynamics
+        else:
+            if not isinstance(dynamics, Dynamics):
+                raise ValueError(f"dynamics: expected a lie_opt.Dynamics, got {type(dynamics).__name__}")
+            if f_ext is not None or closed_kwargs:
+                raise ValueError("dynamics: give f_ext and closed-chain options to the dynamics itself")
         n, m = dynamics.num_coordinates, dynamics.num_torques
-        self.spline = _spline.make_spline(num_control_points, degree, nodes_per_span)
-        self.start = _boundary("start", start, n)
-        self.goal = _boundary("goal", goal, n)
-        for name, a in (("start", self.start), ("goal", self.goal)):
-            if not bool(jnp.all(jnp.isfinite(a))):
-                raise ValueError(f"{name}: contains NaN or inf")
-        T = float(duration)
-        if not np.isfinite(T) or T <= 0:
-            raise ValueError(f"duration: must be a positive finite number, got {duration}")
-        self.duration = jnp.asarray(T)
-        if weight is None:
-            weight = jnp.eye(m)
-        weight = jnp.asarray(weight, dtype=float)
-        if weight.shape == (m,):
-            weight = jnp.diag(weight)
-        if weight.shape != (m, m):
-            raise ValueError(f"weight: expected shape ({m},) or ({m}, {m}), got {weight.shape}")
-        w_np = np.asarray(weight)
-        if not np.allclose(w_np, w_np.T) or np.linalg.eigvalsh(0.5 * (w_np + w_np.T))[0] <= 0:
-            raise ValueError("weight: W must be symmetric positive definite")
-        self.weight = weight
-        self.terms = tuple(terms)
-        for i, f in enumerate(self.terms):
+        for i, f in enumerate(terms):
             if not callable(f):
                 raise ValueError(f"terms[{i}]: expected a callable f(t, q, qd, qdd, tau)")
-        self.free_time = bool(free_time)
-        self.time_weight = jnp.asarray(float(time_weight))
         if torque_limits is None:
-            torque_limits = jnp.full(m, jnp.inf)
-        self.torque_limits = jnp.asarray(torque_limits, dtype=float)
-        if self.torque_limits.shape != (m,) or bool(jnp.any(self.torque_limits <= 0)):
+            torque_limits = np.full(m, np.inf)
+        torque_limits = np.asarray(torque_limits, dtype=float)
+        if torque_limits.shape != (m,) or np.any(~(torque_limits > 0)):
             raise ValueError(f"torque_limits: expected ({m},) positive bounds")
-        rng = jnp.tile(jnp.array([-jnp.inf, jnp.inf]), (n, 1))
-        if joint_limits:
-            rng = jnp.asarray(getattr(dynamics, "coordinate_range", model.joint_range))
-        self.joint_range = rng
-        self.limit_weight = jnp.asarray(float(limit_weight))
+        rng = np.tile([-np.inf, np.inf], (n, 1))
+        set_fields(
+            self,
+            dynamics=dynamics,
+            spline=_spline.make_spline(num_control_points, degree, nodes_per_span),
+            start=_boundary("start", start, n),
+            goal=_boundary("goal", goal, n),
+            duration=_duration("duration", duration),
+            weight=jnp.asarray(check_weight("weight", weight, m)),
+            time_weight=jnp.asarray(float(time_weight)),
+            torque_limits=jnp.asarray(torque_limits),
+            joint_range=jnp.asarray(dynamics.coordinate_range) if joint_limits else jnp.asarray(rng),
+            limit_weight=jnp.asarray(float(limit_weight)),
+            terms=tuple(terms),
+            free_time=bool(free_time),
+        )
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -228,16 +167,16 @@ class MinEffortProblem:
         return self.spline.num_free * self.num_coordinates + int(self.free_time)
 
     def with_boundary(self, start=None, goal=None, duration=None) -> "MinEffortProblem":
-        """The same problem with other boundary states / duration (traceable: used by vmap)."""
-        new = jax.tree_util.tree_map(lambda x: x, self)
-        n = self.num_coordinates
+        """The same problem with other boundary states or duration (traceable: used by vmap);
+        concrete values are checked as the constructor checks them."""
+        n, changes = self.num_coordinates, {}
         if start is not None:
-            object.__setattr__(new, "start", _boundary("start", start, n))
+            changes["start"] = _boundary("start", start, n)
         if goal is not None:
-            object.__setattr__(new, "goal", _boundary("goal", goal, n))
+            changes["goal"] = _boundary("goal", goal, n)
         if duration is not None:
-            object.__setattr__(new, "duration", jnp.asarray(duration, dtype=float))
-        return new
+            changes["duration"] = _duration("duration", duration)
+        return replace(self, **changes)
 
     def unpack(self, theta: Array) -> tuple[Array, Array]:
         """theta -> (free control points (K - 6, n), duration T)."""
@@ -247,7 +186,8 @@ class MinEffortProblem:
         return free, T
 
     def initial_guess(self) -> Array:
-        """The straight line between start and goal (Greville points), and T = duration."""
+        """Free control points on the straight line from start to goal (its values at the Greville
+        points; the boundary control points follow from start and goal), and T = duration."""
         free = _spline.linear_guess(self.spline, self.start, self.goal).reshape(-1)
         return jnp.concatenate([free, jnp.zeros(1)]) if self.free_time else free
 
@@ -306,16 +246,16 @@ class MinEffortProblem:
 
     def cost_and_grad(self, theta: Array, derivatives: str = "analytic"):
         """(J, grad J): per sample g_u = [L_x + D^T L_tau; L_T], then grad = sum U_k^T g_u."""
-        _check_derivatives(derivatives)
+        check_derivatives(derivatives)
         J, g, _ = self._assemble(theta, derivatives, hessian=None)
         return J, g
 
     def cost_grad_hessian(
         self, theta: Array, derivatives: str = "analytic", hessian: str = "exact"
     ):
-        """(J, grad J, Hess J) (THEORY.md section 6); ``hessian="gauss_newton"`` drops the
+        """(J, grad J, Hess J) (docs/optimization.md §2); ``hessian="gauss_newton"`` drops the
         second-order torque term L_tau . d2tau/dx2."""
-        _check_derivatives(derivatives)
+        check_derivatives(derivatives)
         if hessian not in HESSIANS:
             raise ValueError(f"hessian: expected one of {HESSIANS}, got {hessian!r}")
         return self._assemble(theta, derivatives, hessian)
@@ -328,10 +268,17 @@ class MinEffortProblem:
 
         def per_sample(s, w, u):
             x = u[:-1]
-            tau, D = self.dynamics.torques_and_jacobian(*_split(x, n), derivatives)
+            L = lambda z: self._sample_cost(s, w, jnp.concatenate([z[: 3 * n], z[-1:]]), z[3 * n : -1])
+            z_of = lambda tau: jnp.concatenate([x, tau, u[-1:]])
+            torque_weights = lambda tau, D: jax.grad(L)(z_of(tau))[3 * n : -1]  # L_tau
+            if hessian == "exact":
+                tau, D, H2 = self.dynamics.torques_jacobian_and_hessian(
+                    *_split(x, n), torque_weights, derivatives
+                )
+            else:
+                tau, D = self.dynamics.torques_and_jacobian(*_split(x, n), derivatives)
             m = tau.shape[0]
-            z = jnp.concatenate([x, tau, u[-1:]])
-            L = lambda z: self._sample_cost(s, w, jnp.concatenate([z[: 3 * n], z[-1:]]), z[3 * n : 3 * n + m])
+            z = z_of(tau)
             val, dz = jax.value_and_grad(L)(z)
             Lx, Lt, LT = dz[: 3 * n], dz[3 * n : 3 * n + m], dz[-1:]
             g_u = jnp.concatenate([Lx + D.T @ Lt, LT])
@@ -345,7 +292,6 @@ class MinEffortProblem:
             E = E.at[-1, -1].set(1.0)
             H_u = E.T @ Hz @ E
             if hessian == "exact":
-                H2 = self.dynamics.contracted_hessian(*_split(x, n), Lt, derivatives)
                 H_u = H_u.at[: 3 * n, : 3 * n].add(H2)
             return val, g_u, H_u
 
@@ -364,15 +310,26 @@ class MinEffortProblem:
         return J, grad, 0.5 * (Hess + Hess.T)
 
     # ------------------------------------------------------------------ results
-    def sample(self, theta: Array, t: ArrayLike):
-        """On physical times t (M,): dict of the spline coordinates' q, qd, qdd, all joints'
-        q_all, qd_all, qdd_all (closed chains), and the torques. Call outside jit (t is a grid)."""
-        _, T = self.unpack(theta)
-        s = np.clip(np.asarray(t, dtype=float) / float(T), 0.0, 1.0)
-        basis = jnp.asarray(_spline.basis_at(self.spline, s))
-        q, qd, qdd = self.trajectory(theta, basis)
-        tau = jax.vmap(self.dynamics.torques)(q, qd, qdd)
-        qa, qda, qdda, status = jax.vmap(self.dynamics.full_state)(q, qd, qdd)
-        return dict(t=np.asarray(t), q=q, qd=qd, qdd=qdd, tau=tau, q_all=qa, qd_all=qda, qdd_all=qdda,
-                    status=status)
+    def sample(self, theta: ArrayLike, t: ArrayLike) -> dict[str, np.ndarray]:
+        """The motion of parameters theta (P,) on physical times t (M,), as numpy arrays: t;
+        q, qd, qdd (M, nc) of the spline coordinates; tau (M, m); q_all, qd_all, qdd_all (M, n)
+        of every joint; status (M,) per sample. One jitted evaluation (the grid is padded to a
+        multiple of 256 samples, so every grid reuses one compiled program); call outside jit."""
+        theta = jnp.asarray(theta)
+        t = np.asarray(t, dtype=float).reshape(-1)
+        s = np.clip(t / float(self.unpack(theta)[1]), 0.0, 1.0)
+        size = -(-max(len(s), 1) // 256) * 256
+        s_pad = np.concatenate([s, np.full(size - len(s), s[-1] if len(s) else 0.0)])
+        out = _sample_on(self, theta, jnp.asarray(_spline.basis_at(self.spline, s_pad)))
+        out = {k: np.asarray(v)[: len(s)] for k, v in out.items()}
+        out["t"] = t
+        return out
 
+
+@jax.jit
+def _sample_on(problem: MinEffortProblem, theta: Array, basis: Array) -> dict[str, Array]:
+    q, qd, qdd = problem.trajectory(theta, basis)
+    tau = jax.vmap(problem.dynamics.torques)(q, qd, qdd)
+    q_all, qd_all, qdd_all, status = jax.vmap(problem.dynamics.full_state)(q, qd, qdd)
+    return dict(q=q, qd=qd, qdd=qdd, tau=tau, q_all=q_all, qd_all=qd_all, qdd_all=qdd_all,
+                status=status)

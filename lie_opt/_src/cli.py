@@ -16,9 +16,9 @@ prints a summary and writes into ``--out`` (default ``results/CASE``):
     convergence.png         |grad J| and J - J* per iteration (when several methods ran)
     motion.png, motion.gif  the best method's motion over the initial guess's
 
-Timing: each method is solved once with ``verbose=True`` (the live table; "1st solve" in the
-summary, compilation included), and timed without the table, whose host callbacks cost more than
-a small solve: "wall" is the best of three such solves after compilation.
+Timing: each method is solved once with ``verbose=True`` (the iteration table; "1st solve" in
+the summary, compilation included), then three more times with the same compiled program:
+"wall" is the best of the three.
 """
 
 from __future__ import annotations
@@ -26,10 +26,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
+
+from .machine import machine_info
 
 METHODS = ("newton", "bfgs", "steepest_descent")
 DEFAULT_MAX_ITER = {"newton": 200, "bfgs": 200, "steepest_descent": 300}
@@ -37,7 +37,7 @@ DEFAULT_MAX_ITER = {"newton": 200, "bfgs": 200, "steepest_descent": 300}
 
 # ----------------------------------------------------------------------------- case studies
 def _case_names() -> tuple[str, ...]:
-    from .models import CASE_STUDIES
+    from ..models import CASE_STUDIES
 
     return tuple(CASE_STUDIES)
 
@@ -45,7 +45,7 @@ def _case_names() -> tuple[str, ...]:
 def _load_case(name: str) -> dict:
     """``lie_opt.models.case_study(name)``: model, start, goal, duration, num_control_points,
     closed_kwargs; an unknown name exits with the list of cases."""
-    from . import models
+    from .. import models
 
     names = _case_names()
     if name not in names:
@@ -57,34 +57,6 @@ def _load_case(name: str) -> dict:
 
 
 # ----------------------------------------------------------------------------- machine
-def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo, else lscpu, else platform), for recorded timings."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        for line in out.splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _machine() -> dict:
-    import jax
-
-    dev = jax.devices()[0]
-    return dict(cpu=cpu_model(), cores=os.cpu_count(), platform=platform.platform(),
-                python=platform.python_version(), jax=jax.__version__,
-                device=f"{dev.platform}:{getattr(dev, 'device_kind', '')}")
-
-
 # ----------------------------------------------------------------------------- commands
 def _cmd_list(args) -> int:
     names = _case_names()
@@ -102,63 +74,37 @@ def _cmd_list(args) -> int:
 
 
 def _run_one(problem, method, derivatives, max_iter, repeats=3):
-    """Solve with the live table (``verbose=True``), and time the same solve without it.
-
-    The table's host callbacks cost more than a small solve itself, so the timing uses the
-    silent solve: a second compiled program, compiled in a background thread while the verbose
-    one compiles (XLA releases the GIL), then run ``repeats`` times; the best run is reported.
-    Returns (result, seconds of the first verbose solve with compilation, seconds of a solve).
-    """
-    import threading
-
+    """Solve once with the iteration table (compilation included), then time ``repeats`` more
+    solves of the same compiled program. Returns (result, first-solve seconds, best seconds)."""
     import jax
 
-    from .optimize import solve
+    from .solvers import solve
 
     kw = dict(method=method, derivatives=derivatives, max_iter=max_iter, throw=False)
     print(f"\n== {method} ({derivatives} derivatives, max_iter {max_iter}) ==", flush=True)
-    print("(compiling; the table follows; elapsed counts from the call, compilation included)",
-          flush=True)
-    errors = []
-
-    def warm():
-        try:
-            jax.block_until_ready(solve(problem, **kw))
-        except BaseException as e:  # re-raised below, in the main thread
-            errors.append(e)
-
-    worker = threading.Thread(target=warm, daemon=True)
     t0 = time.perf_counter()
-    worker.start()
-    r = solve(problem, verbose=True, **kw)
-    jax.block_until_ready(r)
-    jax.effects_barrier()
+    r = jax.block_until_ready(solve(problem, verbose=True, **kw))
     first_s = time.perf_counter() - t0
-    worker.join()
-    if errors:
-        raise errors[0]
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(solve(problem, **kw))
         walls.append(time.perf_counter() - t0)
-    print(f"first solve {first_s:.1f} s (compilation included); without the table, best of "
-          f"{repeats} runs after compilation: {min(walls) * 1e3:.1f} ms", flush=True)
+    print(f"first solve {first_s:.1f} s (compilation included); best of {repeats} solves after "
+          f"compilation: {min(walls) * 1e3:.1f} ms", flush=True)
     return r, first_s, min(walls)
 
 
 def _save_npz(path, res, T, num=201):
     import numpy as np
 
-    from .plot import _sample
-
     t = np.linspace(0.0, T, num)
-    s = _sample(res.problem, res.params, t)
+    s = res.sample(t)
     k = int(res.iterations)
     np.savez(
         path, params=np.asarray(res.params), times=t, q=s["q"], qd=s["qd"], qdd=s["qdd"],
         tau=s["tau"], q_all=s["q_all"],
-        **{f"history_{key}": np.asarray(v)[: k + 1] for key, v in res.history.items()},
+        **{f"history_{key}": np.asarray(v)[: k + 1] for key, v in res.history._asdict().items()},
         cost=float(res.cost), grad_norm=float(res.grad_norm), status=int(res.status),
         iterations=k,
     )
@@ -167,8 +113,8 @@ def _save_npz(path, res, T, num=201):
 def _cmd_run(args) -> int:
     import numpy as np
 
-    from . import MinEffortProblem
-    from .optimize import Status
+    from .problem import MinEffortProblem
+    from .status import Status
 
     case = _load_case(args.case)
     methods = METHODS if args.method == "all" else (args.method,)
@@ -198,8 +144,7 @@ def _cmd_run(args) -> int:
     for method, row in rows.items():
         print(f"{method:18s} {row['iterations']:10d}  {row['status']:18s} {row['cost']:18.10f} "
               f"{row['grad_norm']:10.3e} {row['first_solve_s']:8.1f}s {row['wall_s'] * 1e3:8.1f}ms")
-    print("(1st solve: the verbose solve, compilation included; wall: best of 3 solves without "
-          "the table, after compilation)")
+    print("(1st solve: compilation included; wall: best of 3 solves after compilation)")
 
     converged = [m for m in methods if rows[m]["converged"]]
     best = min(converged or methods, key=lambda m: rows[m]["cost"])
@@ -230,10 +175,10 @@ def _cmd_run(args) -> int:
         case=args.case, duration=float(case["duration"]),
         num_control_points=int(case["num_control_points"]), num_params=problem.num_params,
         # Every method starts from the straight-line guess: history[0] is its cost.
-        initial_cost=float(results[best].history["cost"][0]), best_method=best, methods=rows,
+        initial_cost=float(results[best].history.cost[0]), best_method=best, methods=rows,
         files=dict(npz={m: f"{m}.npz" for m in methods},
                    figures={k: os.path.basename(v) for k, v in figures.items()}),
-        machine=_machine(),
+        machine=machine_info(),
     )
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
@@ -243,12 +188,16 @@ def _cmd_run(args) -> int:
 
 # ----------------------------------------------------------------------------- entry point
 def _parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
+    fmt = argparse.ArgumentDefaultsHelpFormatter
     p = argparse.ArgumentParser(
-        prog="lie-opt",
+        prog="lie-opt", formatter_class=fmt,
         description="Minimum-effort movement optimization (Lee et al., IEEE T-RO 2005) in JAX.")
+    p.add_argument("--version", action="version", version=f"lie-opt {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    sub.add_parser("list", help="list the case studies")
-    r = sub.add_parser("run", help="solve a case study, save results and figures")
+    sub.add_parser("list", help="list the case studies", formatter_class=fmt)
+    r = sub.add_parser("run", help="solve a case study, save results and figures", formatter_class=fmt)
     r.add_argument("case", help="a case study name (see `lie-opt list`)")
     r.add_argument("--method", choices=METHODS + ("all",), default="all",
                    help="optimizer, or all three (default; draws the convergence figure)")
@@ -259,6 +208,9 @@ def _parser() -> argparse.ArgumentParser:
                         "steepest_descent 300)")
     r.add_argument("--out", default=None, help="output directory (default results/CASE)")
     r.add_argument("--no-figures", action="store_true", help="skip the PNG and GIF figures")
+    r.add_argument("--no-cache", action="store_true",
+                   help="do not use the persistent compilation cache ($LIE_OPT_CACHE_DIR, else "
+                        "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")
     return p
 
 
@@ -266,13 +218,19 @@ def main(argv=None) -> int:
     """Entry point of ``lie-opt``; ``argv`` defaults to ``sys.argv[1:]`` (path-likes allowed)."""
     import jax
 
-    jax.config.update("jax_enable_x64", True)  # float64 throughout (STYLE.md)
+    jax.config.update("jax_enable_x64", True)  # float64 throughout
     argv = sys.argv[1:] if argv is None else [os.fspath(a) for a in argv]
     args = _parser().parse_args(argv)
     if args.command == "list":
         return _cmd_list(args)
     if args.max_iter is not None and args.max_iter < 1:
         raise SystemExit(f"lie-opt: --max-iter must be >= 1, got {args.max_iter}")
+    if not args.no_cache:
+        from .cache import enable_compilation_cache
+
+        folder = enable_compilation_cache()
+        if folder is not None:
+            print(f"compilation cache: {folder}")
     return _cmd_run(args)
 
 

@@ -1,5 +1,5 @@
-"""Exact recursive first and second derivatives of the joint torques (THEORY.md sections 3, 4
-and 6; paper eqs. [47]-[60]).
+"""Exact recursive first and second derivatives of the joint torques (docs/dynamics.md §4-§7;
+paper eqs. [47]-[60]).
 
 Every function is written for one state and is pure, jittable and vmappable; batch with
 ``jax.vmap``. The parameters are x = concat(q, qd, qdd), 3n of them, in that order:
@@ -12,8 +12,7 @@ Shapes and axis order:
 
 First derivatives (:func:`first_order`) are taken in world coordinates, where every quantity
 of joint k's subtree moves rigidly with q_k: per-link 6 x 6 terms, subtree sums and (n x n)
-contractions, no per-link derivative carries (on the CPU 1.2x faster than the body-frame
-recursion of eqs. [47]-[56] at n = 7, 6x at n = 28; same results to rounding). The
+contractions, no per-link derivative carries (docs/dynamics.md §4). The
 second-order passes extend that body-frame recursion. Primed per-link quantities are carried as
 matrices with one column per parameter: V' (6, 2n) (twists do not depend on qdd), Vdot' and
 F' (6, 3n), Lambda' (6, n) (it depends on q only).
@@ -35,15 +34,10 @@ from jax import Array, lax
 from jax.typing import ArrayLike
 
 from . import autodiff, lie
-from ._tree import backward_walk, forward_walk
-from .dynamics import (
-    ancestor_mask,
-    check_f_ext,
-    check_state,
-    joint_space_terms,
-    joint_transforms,
-    space_frames,
-)
+from .tree import backward_walk, forward_walk
+from .checks import check_f_ext, check_state
+from .dynamics import ancestor_mask, joint_space_terms, joint_transforms, space_frames
+from .interface import check_derivatives
 from .model import Model
 
 __all__ = [
@@ -52,9 +46,6 @@ __all__ = [
     "inverse_dynamics_second_derivatives",
     "inverse_dynamics_contracted_hessian",
 ]
-
-METHODS = ("analytic", "autodiff")
-
 
 # ----------------------------------------------------------------------------- small helpers
 def _get(M: Array, j, axis: int) -> Array:
@@ -111,11 +102,6 @@ def _mv(M: Array, v: Array) -> Array:
     return jnp.einsum("nij,nj->ni", M, v)
 
 
-def _check_method(method: str) -> None:
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
-
-
 # ----------------------------------------------------------------------------- first order
 def _kinematics(model: Model, q: Array) -> tuple[Array, Array]:
     """X_i = Ad_{T_i^-1} (one exp per joint, computed once) and ad_{S_i}, both (n, 6, 6)."""
@@ -153,7 +139,7 @@ def _forward_pass(
     f_ext: Array | None,
     lam: Array | None = None,
 ) -> _Jet:
-    """Forward recursion of V, Vdot and their derivatives (eqs. [47]-[52], THEORY.md section 3):
+    """Forward recursion of V, Vdot and their derivatives (eqs. [53]-[54], docs/dynamics.md §5):
 
       V_i'    = X_i V_p' + ad_{V_i} S_i q_i' + S_i qd_i'
       Vdot_i' = X_i Vdot_p' - ad_{S_i}(X_i Vdot_p) q_i' + ad_{V_i'} S_i qd_i
@@ -161,7 +147,7 @@ def _forward_pass(
 
     with each link's own wrench f_i and f_i' = G_i Vdot_i' - C_i V_i' (C = bar(G V) + ad*_V G,
     from ad*_{V'} G V = bar(G V) V') formed in the same step, and, given lam, the recursion of
-    Lambda_i = X_i Lambda_p + S_i lam_i (V with qd replaced by lam, section 6):
+    Lambda_i = X_i Lambda_p + S_i lam_i (V with qd replaced by lam, docs/dynamics.md §6):
     Lambda_i' = X_i Lambda_p' + ad_{Lambda_i} S_i q_i'. The carry is one (6, W) matrix per link,
     columns [V, Vdot, (Lambda), V' (2n), Vdot' (3n), (Lambda' (n))]; XLA drops the stacked
     per-link outputs a caller does not use.
@@ -209,7 +195,7 @@ def _forward_pass(
     fe = jnp.zeros((n, 6), X.dtype) if f_ext is None else f_ext
     xs = (X, adS @ X, model.screws, adS, model.inertias, fe, qd, qdd, lam_in, np.arange(n))
     base = (base, jnp.zeros((6, 1 + 3 * n), X.dtype))
-    Z, fdf = forward_walk(model.parents, step, base, xs)
+    Z, fdf = forward_walk(model, step, base, xs)
     return _Jet(
         V=Z[:, :, 0],
         A=Z[:, :, 1],
@@ -223,9 +209,9 @@ def _forward_pass(
 
 
 def _backward_pass(model: Model, X: Array, adS: Array, jet: _Jet):
-    """F_i = sum_c Ad*_{T_c^-1} F_c + f_i and (eqs. [53]-[55])
+    """F_i = sum_c Ad*_{T_c^-1} F_c + f_i and (eqs. [55]-[56])
     F_i' = sum_c Ad*_{T_c^-1} (F_c' - ad*_{S_c} F_c q_c') + f_i'; one (6, 1 + 3n) carry per link.
-    Returns F (n, 6) and F' (n, 6, 3n); tau_i' = S_i^T F_i' would be eq. [56]."""
+    Returns F (n, 6) and F' (n, 6, 3n); tau_i' = S_i^T F_i' (eq. [56])."""
     n = model.n
 
     def step(acc, x):
@@ -236,13 +222,13 @@ def _backward_pass(model: Model, X: Array, adS: Array, jet: _Jet):
 
     zero = jnp.zeros((6, 1 + 3 * n), X.dtype)
     xs = (X, adS, jet.f, jet.df, np.arange(n))
-    Y = backward_walk(model.parents, step, zero, xs)
+    Y = backward_walk(model, step, zero, xs)
     return Y[:, :, 0], Y[:, :, 1:]
 
 
 def _body_jets(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None):
     """The body-frame first-order jets (X, ad_S, V/Vdot/f and their derivatives, F, F') that the
-    second-order recursion of section 4 starts from."""
+    second-order recursion of docs/dynamics.md §5 starts from."""
     X, adS = _kinematics(model, q)
     jet = _forward_pass(model, X, adS, qd, qdd, f_ext)
     F, dF = _backward_pass(model, X, adS, jet)
@@ -250,28 +236,9 @@ def _body_jets(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | Non
 
 
 def _first_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None):
-    """tau and dtau/dx in world coordinates, no per-link 6 x 3n carries.
-
-    In the space frame every link quantity of the subtree of joint k moves rigidly with q_k:
-    dS_j/dq_k = ad_{S_k} S_j, dG_i/dq_k = -(ad*_{S_k} G_i + G_i ad_{S_k}) for k an ancestor of
-    j (of i), with S, G, V, Vdot, f in world coordinates (V_i = V_p + S_i qd_i,
-    Vdot_i = Vdot_p + S_i qdd_i + Sdot_i qd_i, Sdot_i = ad_{V_p} S_i). Differentiating eqs.
-    [22]-[25] with that rule (Jacobi identity for the velocity terms), each link's wrench
-    f_i = G_i Vdot_i - ad*_{V_i} G_i V_i - F_ext,i has, for k an ancestor of i,
-
-      df_i/dq_k   = -ad*_{S_k} f_i + G_i a_k - B_i Sdot_k,  a_k = ad_{V_p} Sdot_k - ad_{S_k} Vdot_p
-      df_i/dqd_k  = 2 G_i Sdot_k - B_i S_k,                 df_i/dqdd_k = G_i S_k,
-
-    with p = parent(k), B_i = G_i ad_{V_i} + bar(G_i V_i) + ad*_{V_i} G_i: products of a
-    per-link matrix and a per-joint vector. Summed over subtrees (Gs_j = sum G_i, Bs_j = sum B_i,
-    Fs_j = sum f_i = F_j, i in the subtree of j) and projected, tau_j = S_j . F_j gives for
-    k an ancestor of j (j included) dtau_j/dq_k = S_j . (Gs_j a_k - Bs_j Sdot_k) (the -ad* term
-    cancels against dS_j/dq_k), and for k a descendant of j
-    dtau_j/dq_k = S_j . (-ad*_{S_k} F_k + Gs_k a_k - Bs_k Sdot_k); the qd, qdd columns alike.
-    One walk (the poses), the rest per link or by (n x n) contractions with the static ancestor
-    mask: O(n) 6 x 6 work plus O(n^2) dot products (the carried body-frame recursion of eqs.
-    [47]-[56] costs O(n^2) 6 x 6 products). Returns tau (n,), dtau_dx (n, 3n).
-    """
+    """tau (n,) and dtau/dx (n, 3n) in world coordinates: one walk for the poses, per-link
+    6 x 6 terms, subtree sums and (n x n) contractions with the ancestor mask (docs/dynamics.md
+    §4; the derivatives of eqs. [21]-[25])."""
     n = model.n
     dt = q.dtype
     T, S = space_frames(model, q)
@@ -347,7 +314,7 @@ def inverse_dynamics_derivatives(
     ``jax.jacfwd(inverse_dynamics, argnums=(1, 2, 3))``, which it equals. dtau_dqdd is the mass
     matrix, armature included (:func:`lie_opt.mass_matrix`).
     """
-    _check_method(method)
+    check_derivatives(method, "method")
     if method == "autodiff":
         return autodiff.inverse_dynamics_derivatives_autodiff(model, q, qd, qdd, f_ext)
     n = model.n
@@ -384,7 +351,7 @@ def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | 
 
     dtype = X.dtype
     base = (jnp.zeros((6, 2 * n, 2 * n), dtype), jnp.zeros((6, 3 * n, 3 * n), dtype))
-    Vab, Aab = forward_walk(model.parents, fwd, base, (X, adS, qd, loc_v, loc_a, np.arange(n)))
+    Vab, Aab = forward_walk(model, fwd, base, (X, adS, qd, loc_v, loc_a, np.arange(n)))
 
     # [59]: f^ab = G Vdot^ab - ad*_{V^ab} G V - ad*_V G V^ab - ad*_{V^a} G V^b - ad*_{V^b} G V^a
     GV = _mv(G, jet.V)
@@ -403,7 +370,7 @@ def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | 
         return Fab, jnp.einsum("lk,lab->kab", X_i, _local_terms(Fab, i, -Yf, sf))
 
     zero = jnp.zeros((6, 3 * n, 3 * n), dtype)
-    Fab = backward_walk(model.parents, bwd, zero, (X, fab, loc_f, np.arange(n)))
+    Fab = backward_walk(model, bwd, zero, (X, fab, loc_f, np.arange(n)))
     return jnp.einsum("nk,nkab->nab", S, Fab)  # [60]: tau_i^ab = S_i^T F_i^ab
 
 
@@ -416,16 +383,16 @@ def inverse_dynamics_second_derivatives(
     method: str = "analytic",
 ) -> Array:
     """The full second-derivative tensor d2tau_dx2 (n, 3n, 3n), [i, a, b] =
-    d^2 tau_i / dx_a dx_b with x = concat(q, qd, qdd) (eqs. [57]-[60], THEORY.md section 4).
+    d^2 tau_i / dx_a dx_b with x = concat(q, qd, qdd) (eqs. [57]-[60], docs/dynamics.md §5).
 
-    ``method="analytic"``: the first-order passes, then the recursion of section 4 with
+    ``method="analytic"``: the first-order passes, then the recursion of docs/dynamics.md §5 with
     6 x 2n x 2n (twist) and 6 x 3n x 3n (acceleration, wrench) carries per link, O(n^3) flops and
     memory; ``"autodiff"``: :func:`lie_opt.autodiff.inverse_dynamics_second_derivatives_autodiff`,
     i.e. ``jax.jacfwd(jax.jacfwd(tau))(x)``, which it equals. The joint-space terms are linear
     and contribute nothing. Symmetric in (a, b); the (qdd, qdd) and (qd, qdd) blocks are zero.
     For lam^T d2tau use :func:`inverse_dynamics_contracted_hessian`, which is much cheaper.
     """
-    _check_method(method)
+    check_derivatives(method, "method")
     if method == "autodiff":
         return autodiff.inverse_dynamics_second_derivatives_autodiff(model, q, qd, qdd, f_ext)
     q, qd, qdd = check_state(model, q=q, qd=qd, qdd=qdd)
@@ -467,7 +434,7 @@ def _contracted(
         return out, X_i.T @ out
 
     w = jnp.stack([alpha, beta, f], -1)
-    bar = backward_walk(model.parents, step, jnp.zeros((6, 3), X.dtype), (X, adSt, w, qd))
+    bar = backward_walk(model, step, jnp.zeros((6, 3), X.dtype), (X, adSt, w, qd))
     ua, ub, ug = (_mv(adSt, bar[:, :, k]) for k in range(3))  # ad*_S (alpha, beta, gamma)_bar
 
     # Local second-order terms of link j (those carrying q_j or qd_j) give rows of R, placed as
@@ -506,26 +473,21 @@ def inverse_dynamics_contracted_hessian(
     method: str = "analytic",
 ) -> Array:
     """H = sum_i lam_i d^2 tau_i / dx^2, (3n, 3n), without forming the (n, 3n, 3n) tensor
-    (THEORY.md section 6; the contraction of eqs. [57]-[60] that the cost Hessian needs).
+    (docs/dynamics.md §6; the contraction of eqs. [57]-[60] that the cost Hessian needs).
 
     ``method="autodiff"``: :func:`lie_opt.autodiff.inverse_dynamics_contracted_hessian_autodiff`,
     i.e. ``jax.hessian(lambda x: lam @ tau(x))(x)``, which the analytic pass equals.
 
-    The analytic pass writes phi = lam . tau = sum_j Lam_j . f_j (+ a part linear in x), with
-    f_j = G_j Vdot_j - ad*_{V_j} G_j V_j - F_ext,j link j's own wrench and
-    Lam_j = X_j Lam_p + S_j lam_j (tau_i = S_i^T F_i, F_i sums the subtree's X^T f_j). Then
-      H = sum_j [Lam_j^ab . f_j + Lam_j^a . f_j^b + Lam_j^b . f_j^a + Lam_j . f_j^ab]:
-    the bilinear products use one forward first-order pass (V', Vdot', Lam' per link); the parts
-    linear in V^ab, Vdot^ab, Lam^ab are evaluated by one adjoint backward sweep of 6-vectors, so
-    only each joint's local second-order terms appear. O(n^3) flops (a few (n x 6n) x (6n x 3n)
-    products), O(n^2) memory; no 6 x 3n x 3n carries.
+    The analytic pass differentiates phi = lam . tau = sum_j Lam_j . f_j twice: one forward
+    first-order pass and one adjoint backward sweep of 6-vectors, O(n^3) flops, O(n^2) memory
+    (docs/dynamics.md §6).
 
     Args:
       q, qd, qdd, lam: (n,); f_ext: optional (n, 6) link wrenches.
     Returns:
       H (3n, 3n), symmetric, axes (q, qd, qdd) x (q, qd, qdd).
     """
-    _check_method(method)
+    check_derivatives(method, "method")
     if method == "autodiff":
         return autodiff.inverse_dynamics_contracted_hessian_autodiff(model, q, qd, qdd, lam, f_ext)
     q, qd, qdd, lam = check_state(model, q=q, qd=qd, qdd=qdd, lam=lam)

@@ -1,0 +1,53 @@
+"""Input checks shared by every entry point: each raises a ValueError naming the argument."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+from jax.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from .model import Model
+
+__all__ = ["check_state", "check_f_ext", "check_weight"]
+
+
+def check_state(model: "Model", **arrays: ArrayLike) -> tuple[Array, ...]:
+    """Check at trace time that each named argument has shape (n,) and a float dtype."""
+    out = []
+    for name, a in arrays.items():
+        a = jnp.asarray(a)
+        if a.shape != (model.n,):
+            raise ValueError(f"{name}: expected shape ({model.n},) for this model, got {a.shape}")
+        if not jnp.issubdtype(a.dtype, jnp.floating):
+            raise ValueError(f"{name}: expected a floating dtype, got {a.dtype}")
+        out.append(a)
+    return tuple(out)
+
+
+def check_f_ext(model: "Model", f_ext: ArrayLike | None) -> Array | None:
+    """None, or f_ext as an (n, 6) array of link wrenches; any other shape raises naming it."""
+    if f_ext is None:
+        return None
+    f_ext = jnp.asarray(f_ext)
+    if f_ext.shape != (model.n, 6):
+        raise ValueError(f"f_ext: expected shape ({model.n}, 6), got {f_ext.shape}")
+    return f_ext
+
+
+
+def check_weight(name: str, weight: ArrayLike | None, m: int) -> np.ndarray:
+    """W as an (m, m) symmetric positive definite array from None (identity), (m,) (a
+    diagonal) or (m, m); anything else raises a ValueError naming ``name``."""
+    if weight is None:
+        return np.eye(m)
+    w = np.asarray(weight, dtype=np.float64)
+    w = np.diag(w) if w.shape == (m,) else w
+    if w.shape != (m, m):
+        raise ValueError(f"{name}: expected shape ({m},) or ({m}, {m}), got {np.shape(weight)}")
+    if not np.all(np.isfinite(w)) or not np.allclose(w, w.T) or np.linalg.eigvalsh(0.5 * (w + w.T))[0] <= 0:
+        raise ValueError(f"{name}: W must be symmetric positive definite")
+    return w

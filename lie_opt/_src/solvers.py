@@ -1,0 +1,522 @@
+"""Steepest descent, BFGS and modified Newton for :class:`~lie_opt.MinEffortProblem`
+(docs/optimization.md §3-§5; paper Section V), each a ``lax.while_loop`` (jittable end to end),
+and the same solve vmapped over a batch of start/goal pairs.
+
+Every solve returns a :class:`Result` with a per-problem :class:`Status`, so that inside jit and
+vmap one failed problem never spoils a batch; a single eager ``solve`` raises on failure unless
+``throw=False``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax import Array
+from jax.sharding import Mesh, PartitionSpec
+
+from .interface import check_derivatives
+from .problem import HESSIANS, MinEffortProblem
+from .pytree import pytree_dataclass, replace
+from .status import Status
+
+__all__ = ["Result", "History", "SolveError", "solve", "solve_batch", "METHODS"]
+
+METHODS = ("newton", "bfgs", "steepest_descent")
+
+
+class History(NamedTuple):
+    """Per-iteration records, each (max_iter + 1,): entry k after iteration k (0: the initial
+    guess), NaN past the last iteration."""
+
+    cost: Array
+    grad_norm: Array
+    step: Array  # |theta_k - theta_{k-1}|
+
+
+@pytree_dataclass
+class Result:
+    """Outcome of a solve; with :func:`solve_batch` every field has a leading batch axis (B,).
+
+    Attributes:
+      params: (P,) the final parameters theta.
+      cost: () J(theta); NaN for ``Status.INVALID_INPUT``.
+      grad_norm: () |grad J(theta)|.
+      status: () int32 :class:`Status`.
+      iterations: () int32 iterations taken.
+      history: :class:`History`.
+      problem: the problem solved (with batched boundary values for batches).
+    """
+
+    params: Array
+    cost: Array
+    grad_norm: Array
+    status: Array
+    iterations: Array
+    history: History
+    problem: MinEffortProblem
+
+    @property
+    def converged(self) -> Array:
+        return self.status == Status.CONVERGED
+
+    @property
+    def is_batch(self) -> bool:
+        return jnp.ndim(self.cost) > 0
+
+    def member(self, i: int | None = None) -> "Result":
+        """Batch member ``i``; a single result is returned as is (``i`` must then be None)."""
+        if not self.is_batch:
+            if i is not None:
+                raise ValueError("i: this result is not a batch")
+            return self
+        if i is None:
+            raise ValueError(f"i: this result is a batch of {self.cost.shape[0]}; pass i to pick a member")
+        return jax.tree_util.tree_map(lambda a: a[i], self)
+
+    def duration(self, i: int | None = None) -> float:
+        """The motion's duration T (member ``i`` of a batch)."""
+        r = self.member(i)
+        return float(r.problem.unpack(r.params)[1])
+
+    def sample(self, t=None, num: int = 101, i: int | None = None) -> dict:
+        """:meth:`MinEffortProblem.sample` of the solution on times t (default: ``num`` points
+        over [0, T]); ``i`` picks a batch member."""
+        r = self.member(i)
+        if t is None:
+            t = np.linspace(0.0, r.duration(), num)
+        return r.problem.sample(r.params, t)
+
+    def torques(self, t=None, num: int = 101, i: int | None = None) -> np.ndarray:
+        """Actuator torques (M, m) on the times of :meth:`sample`."""
+        return self.sample(t, num, i)["tau"]
+
+    def message(self) -> str:
+        """What the status means (a single result)."""
+        return Status(int(self.member().status)).message
+
+
+class SolveError(RuntimeError):
+    """Raised by an eager :func:`solve` with ``throw=True`` when the solve did not converge."""
+
+
+class SolverState(NamedTuple):
+    """The loop state of every method.
+
+    Attributes:
+      theta: (P,) the next point to evaluate (the last one evaluated once the loop stops).
+      cost: () J at the last point evaluated.
+      grad: (P,) grad J there.
+      prev_theta: (P,) the point evaluated before ``theta`` (BFGS's secant pair).
+      iteration: () int32 steps taken.
+      status: () int32 :class:`Status` (``RUNNING`` while iterating).
+      inv_hessian: (P, P) BFGS's inverse-Hessian approximation (unused by the others).
+      step_size: () the last accepted step length (steepest descent starts from twice it).
+      linesearch: optax's zoom line-search state (BFGS).
+      history: :class:`History`.
+    """
+
+    theta: Array
+    cost: Array
+    grad: Array
+    prev_theta: Array
+    iteration: Array
+    status: Array
+    inv_hessian: Array
+    step_size: Array
+    linesearch: Any
+    history: History
+
+
+class Point(NamedTuple):
+    """An evaluated point: theta (P,), J, grad J (P,) and, for Newton, the Hessian (P, P)."""
+
+    theta: Array
+    cost: Array
+    grad: Array
+    hessian: Array | None
+
+
+class _Context(NamedTuple):
+    """What a method's step needs besides the state."""
+
+    problem: MinEffortProblem
+    f: Callable[[Array], Array]  # J(theta), reverse-mode gradient the analytic one
+    derivatives: str
+    hessian: str
+    max_ls: int
+    linesearch: optax.GradientTransformationExtraArgs
+
+
+# ------------------------------------------------------------------------------ objectives
+def _objective(problem: MinEffortProblem, derivatives: str) -> Callable[[Array], Array]:
+    """J(theta) whose reverse-mode gradient is the analytic one (for optax's line search)."""
+
+    @jax.custom_vjp
+    def f(theta):
+        return problem.cost(theta)
+
+    def fwd(theta):
+        return problem.cost_and_grad(theta, derivatives)
+
+    def bwd(g, ct):
+        return (ct * g,)
+
+    f.defvjp(fwd, bwd)
+    return f
+
+
+def _converged(J, gnorm, gtol, atol):
+    return gnorm <= atol + gtol * jnp.abs(J)
+
+
+def backtrack(f, theta, J, slope, d, alpha0, max_steps, c1=1e-4, shrink=0.5):
+    """Armijo backtracking: the largest alpha0 * shrink^k (k < max_steps) with
+    f(theta + a d) <= J + c1 a slope (+ a few ulps of J); returns (a, f(theta + a d), ok)."""
+
+    def cond(c):
+        k, a, Ja, ok = c
+        return (~ok) & (k < max_steps)
+
+    def body(c):
+        k, a, _, _ = c
+        a = jnp.where(k == 0, alpha0, a * shrink)
+        Ja = f(theta + a * d)
+        # Slack of a few ulps of J: near the optimum the predicted decrease c1 a slope falls
+        # below the rounding of J itself, and an exact Armijo test would reject every step.
+        slack = 8 * jnp.finfo(J.dtype).eps * jnp.abs(J)
+        ok = jnp.isfinite(Ja) & (Ja <= J + c1 * a * slope + slack)
+        return k + 1, a, Ja, ok
+
+    k, a, Ja, ok = jax.lax.while_loop(cond, body, (0, alpha0, J, False))
+    return a, Ja, ok
+
+
+def modified_newton_direction(H: Array, g: Array, eps: float) -> Array:
+    """d = -H_+^-1 g with H_+ = Q |Lambda|_eps Q^T: eigenvalues reflected and clipped below at
+    eps * max|lambda| (always a descent direction; Newton's step where H is positive definite)."""
+    lam, Q = jnp.linalg.eigh(H)
+    floor = eps * jnp.maximum(jnp.max(jnp.abs(lam)), 1e-300)
+    lam_mod = jnp.maximum(jnp.abs(lam), floor)
+    return -(Q @ ((Q.T @ g) / lam_mod))
+
+
+def bfgs_update(Hinv: Array, s: Array, y: Array, first: Array) -> Array:
+    """The BFGS inverse-Hessian update (Hinv_new y = s, the secant condition); the first update
+    starts from (s.y / y.y) I; skipped unless s.y > 0 (curvature condition)."""
+    eye = jnp.eye(s.shape[0], dtype=s.dtype)
+    sy = s @ y
+    H0 = jnp.where(first, (sy / jnp.maximum(y @ y, 1e-300)) * eye, Hinv)
+    rho = 1.0 / jnp.where(sy > 1e-12 * jnp.linalg.norm(s) * jnp.linalg.norm(y), sy, jnp.inf)
+    V = eye - rho * jnp.outer(s, y)
+    return jnp.where(rho > 0, V @ H0 @ V.T + rho * jnp.outer(s, s), H0)
+
+
+# ------------------------------------------------------------------------------ the methods
+# Each returns (step, step length, accepted, line-search state) at the evaluated point x.
+def _newton_step(ctx: _Context, x: Point, s: SolverState):
+    d = modified_newton_direction(x.hessian, x.grad, 1e-10)
+    a, _, ok = backtrack(ctx.f, x.theta, x.cost, x.grad @ d, d, jnp.ones_like(x.cost), ctx.max_ls)
+    return a * d, a, ok, s.linesearch
+
+
+def _steepest_descent_step(ctx: _Context, x: Point, s: SolverState):
+    d = -x.grad
+    a0 = jnp.minimum(2.0 * s.step_size, 1e6)
+    a, _, ok = backtrack(ctx.f, x.theta, x.cost, x.grad @ d, d, a0, ctx.max_ls)
+    return a * d, a, ok, s.linesearch
+
+
+def _bfgs_step(ctx: _Context, x: Point, s: SolverState):
+    """Strong-Wolfe zoom line search (optax) along -Hinv g; Armijo backtracking along the same
+    direction where the zoom finds no decrease (it can miss within max_ls steps near the optimum)."""
+    theta, J, g = x.theta, x.cost, x.grad
+    d = -(s.inv_hessian @ g)
+    d = jnp.where(g @ d < 0, d, -g)  # guard: never ascend
+    step, ls_state = ctx.linesearch.update(d, s.linesearch, theta, value=J, grad=g, value_fn=ctx.f)
+    Jz = optax.tree_utils.tree_get(ls_state, "value")
+    zoom_ok = jnp.isfinite(Jz) & (Jz < J)
+    a_bt, _, bt_ok = jax.lax.cond(
+        zoom_ok,
+        lambda: (jnp.zeros_like(J), J, jnp.ones((), bool)),
+        lambda: backtrack(ctx.f, theta, J, g @ d, d, jnp.ones_like(J), ctx.max_ls),
+    )
+    step = jnp.where(zoom_ok, step, a_bt * d)
+    a = jnp.linalg.norm(step) / jnp.maximum(jnp.linalg.norm(d), 1e-300)
+    return step, a, zoom_ok | bt_ok, ls_state
+
+
+_STEPS = {"newton": _newton_step, "bfgs": _bfgs_step, "steepest_descent": _steepest_descent_step}
+
+
+def _valid_input(problem: MinEffortProblem) -> Array:
+    """False where the (possibly traced) duration is not positive and finite."""
+    T = problem.duration
+    return jnp.isfinite(T) & (T > 0)
+
+
+def _solve(problem, theta0, method, derivatives, hessian, max_iter, gtol, atol, max_ls):
+    """One solve as one while-loop. Each pass evaluates the current point once (J and grad J,
+    with the Hessian for Newton), tests convergence there, and takes the method's step; so the
+    program holds one copy of each evaluation."""
+    ctx = _Context(
+        problem, _objective(problem, derivatives), derivatives, hessian, max_ls,
+        optax.scale_by_zoom_linesearch(max_linesearch_steps=max_ls, initial_guess_strategy="one"),
+    )
+    if method == "newton":
+        evaluate = lambda th: Point(th, *problem.cost_grad_hessian(th, derivatives, hessian))
+    else:
+        evaluate = lambda th: Point(th, *problem.cost_and_grad(th, derivatives), None)
+    dtype = theta0.dtype
+    nan = jnp.full(max_iter + 1, jnp.nan, dtype)
+    state0 = SolverState(
+        theta=theta0, cost=jnp.full((), jnp.nan, dtype), grad=jnp.full_like(theta0, jnp.nan),
+        prev_theta=theta0, iteration=jnp.zeros((), jnp.int32),
+        status=jnp.where(_valid_input(problem), Status.RUNNING, Status.INVALID_INPUT).astype(jnp.int32),
+        inv_hessian=jnp.eye(theta0.shape[0], dtype=dtype), step_size=jnp.ones((), dtype),
+        linesearch=ctx.linesearch.init(theta0), history=History(nan, nan, nan.at[0].set(0.0)),
+    )
+
+    def body(s: SolverState) -> SolverState:
+        x = evaluate(s.theta)
+        k = s.iteration
+        gnorm = jnp.linalg.norm(x.grad)
+        finite = jnp.isfinite(x.cost) & jnp.all(jnp.isfinite(x.grad))
+        status = jnp.where(_converged(x.cost, gnorm, gtol, atol), Status.CONVERGED, Status.RUNNING)
+        status = jnp.where(finite, status, Status.NON_FINITE)
+        status = jnp.where((status == Status.RUNNING) & (k >= max_iter), Status.MAX_ITERATIONS, status)
+        Hinv = s.inv_hessian
+        if method == "bfgs":
+            Hinv = jnp.where(k > 0, bfgs_update(Hinv, x.theta - s.prev_theta, x.grad - s.grad, k == 1), Hinv)
+        s = s._replace(inv_hessian=Hinv)
+        step, a, ok, ls_state = jax.lax.cond(
+            status == Status.RUNNING,
+            lambda: _STEPS[method](ctx, x, s),
+            lambda: (jnp.zeros_like(x.theta), jnp.zeros_like(x.cost), jnp.ones((), bool), s.linesearch),
+        )
+        status = jnp.where((status == Status.RUNNING) & ~ok, Status.LINE_SEARCH_FAILED, status)
+        move = status == Status.RUNNING
+        h = s.history
+        history = History(
+            h.cost.at[k].set(x.cost), h.grad_norm.at[k].set(gnorm),
+            h.step.at[k + 1].set(jnp.where(move, jnp.linalg.norm(step), h.step[k + 1])),
+        )
+        return SolverState(
+            theta=jnp.where(move, x.theta + step, x.theta), cost=x.cost, grad=x.grad,
+            prev_theta=x.theta, iteration=k + move.astype(jnp.int32), status=status.astype(jnp.int32),
+            inv_hessian=Hinv, step_size=jnp.where(move, a, s.step_size), linesearch=ls_state,
+            history=history,
+        )
+
+    s = jax.lax.while_loop(lambda s: s.status == Status.RUNNING, body, state0)
+    closure = problem.dynamics.closure_status(*problem.trajectory(s.theta))
+    status = jnp.where((s.status != Status.INVALID_INPUT) & (closure != Status.CONVERGED), closure, s.status)
+    return Result(s.theta, s.cost, jnp.linalg.norm(s.grad), status.astype(jnp.int32), s.iteration,
+                  s.history, problem)
+
+
+def print_history(result: Result) -> None:
+    """The per-iteration table of a single result: iteration, cost, |grad J|, step."""
+    k = int(result.iterations)
+    h = jax.tree_util.tree_map(np.asarray, result.history)
+    print(f"{'iter':>5}  {'cost':>16}  {'|grad|':>11}  {'step':>11}")
+    for i in range(k + 1):
+        print(f"{i:5d}  {h.cost[i]:16.10e}  {h.grad_norm[i]:11.4e}  {h.step[i]:11.4e}")
+
+
+def _check_args(method, derivatives, hessian, max_iter):
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    check_derivatives(derivatives)
+    if hessian not in HESSIANS:
+        raise ValueError(f"hessian: expected one of {HESSIANS}, got {hessian!r}")
+    if int(max_iter) < 1:
+        raise ValueError(f"max_iter: must be >= 1, got {max_iter}")
+
+
+_jitted = jax.jit(_solve, static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls"))
+
+
+def solve(
+    problem: MinEffortProblem,
+    method: str = "newton",
+    derivatives: str = "analytic",
+    *,
+    hessian: str = "exact",
+    init: Array | None = None,
+    max_iter: int = 200,
+    gtol: float = 1e-8,
+    atol: float = 0.0,
+    max_linesearch_steps: int = 40,
+    verbose: bool = False,
+    throw: bool = True,
+    matmul_precision: str | None = "float32",
+) -> Result:
+    """Minimize the problem's cost from ``init`` (P,) (default: the straight-line guess).
+
+    Stops when |grad J| <= atol + gtol |J| (``Status.CONVERGED``), after ``max_iter`` iterations,
+    on a failed line search or a non-finite cost. Jittable (``throw`` and ``verbose`` are
+    ignored under a trace). ``verbose`` prints the iteration table (iteration 0 first) and the
+    wall time once the solve returns; it compiles the same program as a silent solve.
+
+    matmul_precision: ``jax.default_matmul_precision`` while the solver is traced (float32 only;
+    float64 is unaffected). The default "float32" keeps true float32 products: JAX's own default
+    lets GPUs use TF32 (10-bit mantissas), which makes Newton steps and line searches fail. None
+    inherits the caller's setting (needed under an outer jit, where the outer trace's setting
+    applies).
+    """
+    _check_args(method, derivatives, hessian, max_iter)
+    theta0 = problem.initial_guess() if init is None else jnp.asarray(init)
+    if theta0.shape != (problem.num_params,):
+        raise ValueError(f"init: expected shape ({problem.num_params},), got {theta0.shape}")
+    t0 = time.perf_counter()
+    with _precision(matmul_precision):
+        res = _jitted(problem, theta0, method, derivatives, hessian, int(max_iter), gtol, atol,
+                      int(max_linesearch_steps))
+    if isinstance(res.status, jax.core.Tracer):
+        return res
+    if verbose:
+        print_history(res)
+        print(f"{Status(int(res.status)).name} after {int(res.iterations)} iterations, "
+              f"{time.perf_counter() - t0:.3f} s (compilation included)", flush=True)
+    if throw and int(res.status) != Status.CONVERGED:
+        raise SolveError(
+            f"solve({method!r}) stopped after {int(res.iterations)} iterations: {res.message()} "
+            f"(cost {float(res.cost):.6g}, |grad| {float(res.grad_norm):.3g}); "
+            "pass throw=False to get the Result anyway"
+        )
+    return res
+
+
+def _batch_boundary(name: str, value, B: int | None, n: int) -> Array:
+    """(B, n) or (B, 3, n) boundary values as (B, 3, n); any other shape raises naming ``name``."""
+    a = jnp.asarray(value, float)
+    if a.ndim == 2 and a.shape[1] == n:
+        a = jnp.concatenate([a[:, None], jnp.zeros((a.shape[0], 2, n), a.dtype)], axis=1)
+    if a.ndim != 3 or a.shape[1:] != (3, n) or (B is not None and a.shape[0] != B):
+        rows = "B" if B is None else str(B)
+        raise ValueError(f"{name}: expected shape ({rows}, {n}) or ({rows}, 3, {n}), got {jnp.shape(value)}")
+    return a
+
+
+def solve_batch(
+    problem: MinEffortProblem,
+    starts: Array,
+    goals: Array,
+    durations: Array | None = None,
+    method: str = "newton",
+    derivatives: str = "analytic",
+    *,
+    hessian: str = "exact",
+    max_iter: int = 200,
+    gtol: float = 1e-8,
+    atol: float = 0.0,
+    max_linesearch_steps: int = 40,
+    devices: None | str | Mesh = None,
+    matmul_precision: str | None = "float32",
+) -> Result:
+    """Solve one problem per (start, goal[, duration]) in one vmapped call; no Python loop.
+
+    starts, goals: (B, nc) or (B, 3, nc); durations: (B,) or None (the problem's). Each member
+    has its own status and iteration count: members with NaN boundary values end with
+    ``Status.NON_FINITE``, members with a non-positive duration with ``Status.INVALID_INPUT``
+    (cost NaN), and neither touches the others.
+
+    devices: None (the default device), "all" (every local device) or a 1-d
+    ``jax.sharding.Mesh``: the batch axis is split across the mesh with ``jax.shard_map``, each
+    device running its own while-loops (no per-iteration synchronisation). The batch is padded
+    to a multiple of the device count with copies of member 0, which are dropped again, so the
+    result is in the caller's order and equals the unsharded one.
+
+    matmul_precision: as in :func:`solve`.
+    """
+    _check_args(method, derivatives, hessian, max_iter)
+    nc = problem.num_coordinates
+    starts = _batch_boundary("starts", starts, None, nc)
+    B = starts.shape[0]
+    goals = _batch_boundary("goals", goals, B, nc)
+    if durations is None:
+        durations = jnp.full(B, problem.duration)
+    durations = jnp.asarray(durations, float)
+    if durations.shape != (B,):
+        raise ValueError(f"durations: expected shape ({B},), got {durations.shape}")
+    args = (method, derivatives, hessian, int(max_iter), gtol, atol, int(max_linesearch_steps))
+    if devices is None:
+        with _precision(matmul_precision):
+            return _batched(problem, starts, goals, durations, *args)
+
+    mesh = _mesh(devices)
+    k = mesh.devices.size
+    pad = (-B) % k
+    padded = [jnp.concatenate([a, jnp.repeat(a[:1], pad, 0)]) for a in (starts, goals, durations)]
+    with _precision(matmul_precision):
+        res = _sharded(problem, *padded, mesh, *args)
+    return jax.tree_util.tree_map(lambda a: a[:B], _with_problem(res, problem, starts, goals, durations))
+
+
+MATMUL_PRECISIONS = ("float32", "tensorfloat32", "bfloat16", "highest", "high", "default")
+
+
+def _precision(value: str | None):
+    """The context of ``matmul_precision`` (see :func:`solve`)."""
+    if value is None:
+        return contextlib.nullcontext()
+    if value not in MATMUL_PRECISIONS:
+        raise ValueError(f"matmul_precision: expected None or one of {MATMUL_PRECISIONS}, got {value!r}")
+    return jax.default_matmul_precision(value)
+
+
+def _mesh(devices) -> Mesh:
+    if isinstance(devices, Mesh):
+        if devices.devices.ndim != 1:
+            raise ValueError(f"devices: expected a 1-d Mesh, got axes {devices.axis_names}")
+        return devices
+    if devices == "all":
+        return Mesh(np.array(jax.devices()), ("batch",))
+    raise ValueError(f"devices: expected None, 'all' or a jax.sharding.Mesh, got {devices!r}")
+
+
+def _with_problem(res: Result, problem, starts, goals, durations) -> Result:
+    """Attach the batched problem (boundary values per member) to a sharded result."""
+    batched = jax.vmap(lambda s, g, T: problem.with_boundary(s, g, T))(starts, goals, durations)
+    pad = res.cost.shape[0] - starts.shape[0]
+    batched = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, 0)]), batched)
+    return replace(res, problem=batched)
+
+
+@functools.partial(
+    jax.jit, static_argnames=("mesh", "method", "derivatives", "hessian", "max_iter", "max_ls")
+)
+def _sharded(problem, starts, goals, durations, mesh, method, derivatives, hessian, max_iter, gtol,
+             atol, max_ls):
+    spec = PartitionSpec(mesh.axis_names[0])
+
+    def local(p, s, g, T, gtol, atol):
+        r = _batched_impl(p, s, g, T, method, derivatives, hessian, max_iter, gtol, atol, max_ls)
+        return replace(r, problem=None)
+
+    f = jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(), spec, spec, spec,
+                                                  PartitionSpec(), PartitionSpec()),
+                      out_specs=spec, check_vma=False)
+    return f(problem, starts, goals, durations, gtol, atol)
+
+
+def _batched_impl(problem, starts, goals, durations, method, derivatives, hessian, max_iter, gtol, atol,
+             max_ls):
+    def one(s, g, T):
+        p = problem.with_boundary(s, g, T)
+        return _solve(p, p.initial_guess(), method, derivatives, hessian, max_iter, gtol, atol,
+                      max_ls)
+
+    return jax.vmap(one)(starts, goals, durations)
+
+
+_batched = functools.partial(
+    jax.jit, static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls")
+)(_batched_impl)

@@ -1,0 +1,395 @@
+"""Tests for lie_opt.optimize (solvers.py): the modified Newton direction, the BFGS update and
+the backtracking line search as functions; Newton, BFGS and steepest descent on the paper's
+two-link lift (convergence rates, monotone decrease, statuses, errors); results and their
+sampled torques against scipy's B-splines and MuJoCo; batches against solo solves, sharding
+over simulated devices, and a solve compiled with XLA's default optimisation level."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import hypothesis.strategies as st
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from scipy.interpolate import BSpline
+
+import lie_opt
+from lie_opt._src.solvers import backtrack, bfgs_update, modified_newton_direction
+from lie_opt.optimize import SolveError, Status
+from tolerances import TOL, assert_close
+
+PI = np.pi
+
+
+@pytest.fixture(scope="module")
+def steepest_229(lift):
+    return lie_opt.solve(lift, "steepest_descent", max_iter=229, throw=False)
+
+
+def _run_history(result, field):
+    """history.FIELD over iterations 0 .. result.iterations (the entries written)."""
+    k = int(result.iterations)
+    return np.asarray(getattr(result.history, field))[: k + 1]
+
+
+# ------------------------------------------------------------------ the modified Newton direction
+@given(st.integers(0, 10_000))
+@settings(max_examples=50, deadline=None)
+def test_modified_newton_direction_descends_on_indefinite_hessians(seed):
+    rng = np.random.default_rng(seed)
+    P = 6
+    Q, _ = np.linalg.qr(rng.normal(size=(P, P)))
+    lam = rng.normal(size=P) * 10.0 ** rng.uniform(-6, 3, P)  # mixed signs, wide range
+    H = Q @ np.diag(lam) @ Q.T
+    g = rng.normal(size=P)
+    d = np.asarray(modified_newton_direction(jnp.asarray(H), jnp.asarray(g), 1e-10))
+    assert g @ d < 0
+    if np.all(lam > 1e-8 * np.max(np.abs(lam))):  # positive definite: the plain Newton step
+        np.testing.assert_allclose(d, -np.linalg.solve(H, g), rtol=1e-6)
+
+
+@pytest.mark.parametrize("eps", [1e-10, 1e-4])
+def test_modified_newton_direction_reflects_and_floors_the_eigenvalues(eps):
+    """d = -Q diag(1 / max(|lam|, eps max|lam|)) Q^T g on H = Q diag(lam) Q^T built with chosen
+    eigenvalues: the largest in magnitude negative, a negative and a positive one below the
+    floor (eps = 1e-4: floor 0.05), a tiny one and ordinary positive ones."""
+    rng = np.random.default_rng(7)
+    lam = np.array([-500.0, -7.0, -1e-3, 1e-14, 2.0, 0.02, 300.0])
+    Q, _ = np.linalg.qr(rng.normal(size=(lam.size, lam.size)))
+    H = Q @ np.diag(lam) @ Q.T
+    H = 0.5 * (H + H.T)
+    g = rng.normal(size=lam.size)
+    floor = eps * np.max(np.abs(lam))
+    want = -Q @ ((Q.T @ g) / np.maximum(np.abs(lam), floor))
+    got = np.asarray(jax.jit(modified_newton_direction, static_argnums=2)(H, g, eps))
+    assert_close(got, want, "newton_direction", f"modified Newton direction, eps = {eps}")
+    assert g @ got < 0
+
+
+# ------------------------------------------------------------------ the BFGS update
+def _bfgs_reference(H0, s, y):
+    rho = 1.0 / (s @ y)
+    V = np.eye(s.size) - rho * np.outer(s, y)
+    return V @ H0 @ V.T + rho * np.outer(s, s)
+
+
+def test_bfgs_update_satisfies_the_secant_condition_and_scales_the_first_step():
+    """H_new y = s; the first update starts from (s.y / y.y) I whatever Hinv is, later ones from
+    Hinv; the update of an SPD Hinv with s.y > 0 is SPD; without curvature (s.y <= 0) a later
+    update leaves Hinv as it is."""
+    rng = np.random.default_rng(3)
+    P = 5
+    A = rng.normal(size=(P, P))
+    Hinv = A @ A.T + 0.5 * np.eye(P)
+    s = rng.normal(size=P)
+    y = rng.normal(size=P)
+    y = y if s @ y > 0 else -y
+    update = jax.jit(bfgs_update)
+    for first in (True, False):
+        H_new = np.asarray(update(Hinv, s, y, jnp.asarray(first)))
+        assert_close(H_new @ y, s, "bfgs_update", f"secant condition, first={first}")
+        H0 = (s @ y) / (y @ y) * np.eye(P) if first else Hinv
+        assert_close(H_new, _bfgs_reference(H0, s, y), "bfgs_update", f"update, first={first}")
+        assert np.linalg.eigvalsh(0.5 * (H_new + H_new.T))[0] > 0
+    skipped = np.asarray(update(Hinv, s, -y, jnp.asarray(False)))
+    np.testing.assert_array_equal(skipped, Hinv)
+
+
+@pytest.mark.xfail(strict=True, reason="library bug: a first BFGS pair without curvature "
+                   "(s.y < 0) returns (s.y / y.y) I, a negative definite inverse Hessian")
+def test_bfgs_update_keeps_the_inverse_hessian_positive_definite():
+    s, y = jnp.array([1.0, 0.0]), jnp.array([-1.0, 0.5])  # s.y = -1: no curvature
+    for first in (True, False):
+        H = np.asarray(jax.jit(bfgs_update)(jnp.eye(2), s, y, jnp.asarray(first)))
+        assert np.linalg.eigvalsh(H)[0] > 0, f"first={first}: {H}"
+
+
+# ------------------------------------------------------------------ the line search
+def test_line_search_reports_failure_when_no_decrease_exists():
+    f = lambda x: jnp.sum(x**2)
+    x = jnp.array([1.0, -2.0])
+    ascent = 2 * x  # the gradient itself: f increases for every step size
+    a, _, ok = backtrack(f, x, f(x), -jnp.sum(ascent * ascent), ascent, jnp.array(1.0), 30)
+    assert not bool(ok)
+
+
+# ------------------------------------------------------------------ statuses at the edges
+def test_problem_started_at_its_optimum_converges_at_iteration_zero(lift, newton_solution):
+    again = lie_opt.solve(lift, init=newton_solution.params)
+    assert again.converged and int(again.iterations) == 0
+
+
+def test_nan_start_is_refused_eagerly_and_reported_under_jit(lift):
+    p = lift
+    with pytest.raises(ValueError, match="start: contains NaN"):
+        p.with_boundary(start=jnp.array([jnp.nan, 0.0]))
+    solve = jax.jit(lambda s: lie_opt.solve(p.with_boundary(start=s), throw=False))
+    r = solve(jnp.array([jnp.nan, 0.0]))
+    assert int(r.status) == Status.NON_FINITE
+
+
+def test_throw_raises_a_readable_error(lift):
+    with pytest.raises(SolveError, match="max_iter"):
+        lie_opt.solve(lift, "steepest_descent", max_iter=3)
+    with pytest.raises(ValueError, match="method"):
+        lie_opt.solve(lift, "gradient_ascent")
+    with pytest.raises(ValueError, match="matmul_precision"):
+        lie_opt.solve(lift, matmul_precision="fp8")
+
+
+# ------------------------------------------------------------------ the two-link lift
+def test_newton_converges_like_the_paper(lift, newton_solution):
+    r = newton_solution
+    assert r.converged, r.message()
+    assert r.grad_norm <= 1e-8 * r.cost
+    assert 5 <= int(r.iterations) <= 25  # the paper reports 13
+    _, g, H = jax.jit(lift.cost_grad_hessian)(r.params)
+    assert np.linalg.norm(g) <= 1e-8 * r.cost
+    assert np.linalg.eigvalsh(np.asarray(H))[0] > 0  # a strict local minimum
+
+
+def test_newton_converges_quadratically_near_the_optimum(newton_solution):
+    """|g_{k+1}| <= C |g_k|^2 over the last three iterations (C = TOL["newton_quadratic"]), and
+    the cost never increases (beyond the line search's few-ulp slack)."""
+    g = _run_history(newton_solution, "grad_norm")
+    cost = _run_history(newton_solution, "cost")
+    assert g.size >= 4 and np.all(np.isfinite(g))
+    ratios = g[-3:] / g[-4:-1] ** 2
+    assert np.all(ratios <= TOL["newton_quadratic"]), f"g_(k+1) / g_k^2 = {ratios}, |g| = {g}"
+    assert np.all(np.diff(cost) <= 16 * np.finfo(float).eps * cost[:-1]), cost
+
+
+def test_steepest_descent_is_far_from_converged_after_229_iterations(steepest_229, newton_solution):
+    r = steepest_229
+    assert int(r.status) == Status.MAX_ITERATIONS
+    assert r.cost > newton_solution.cost * (1 + 1e-3)
+    assert r.grad_norm > 1e3 * newton_solution.grad_norm
+
+
+def test_steepest_descent_decreases_the_cost_monotonically(steepest_229):
+    """Every accepted step lowers the cost and moves theta, and 229 iterations reach less than
+    half the initial cost (2628 -> ~640): a solver that does not move fails here."""
+    cost = _run_history(steepest_229, "cost")
+    steps = _run_history(steepest_229, "step")
+    assert cost.size == 230
+    assert np.all(np.diff(cost) < 0), np.max(np.diff(cost))
+    assert np.all(steps[1:] > 0)
+    assert cost[-1] < 0.5 * cost[0], (cost[0], cost[-1])
+    assert float(steepest_229.cost) == pytest.approx(cost[-1], rel=1e-15)
+
+
+def test_bfgs_reaches_the_newton_optimum_in_more_iterations(lift, newton_solution):
+    """The paper: BFGS gets close fast but needs many more iterations than Newton to finish.
+    Its last step is one the zoom line search misses (|grad| 2.4e-5, strong-Wolfe point not
+    found in max_ls steps); the Armijo fallback takes it, so it converges. The cost never
+    increases (beyond the few-ulp slack of the line searches)."""
+    r = lie_opt.solve(lift, "bfgs", max_iter=400, throw=False)
+    assert int(r.status) == Status.CONVERGED, r.message()
+    assert float(r.cost) == pytest.approx(float(newton_solution.cost), rel=1e-9)
+    assert int(r.iterations) > 2 * int(newton_solution.iterations)
+    cost = _run_history(r, "cost")
+    assert np.all(np.diff(cost) <= 16 * np.finfo(float).eps * cost[:-1]), cost
+
+
+def test_analytic_and_autodiff_give_the_same_optimum(lift, newton_solution):
+    r = lie_opt.solve(lift, "newton", "autodiff")
+    assert_close(r.params, newton_solution.params, "optimum_analytic_vs_autodiff", "optimum")
+
+
+def test_solve_under_an_outer_jit_equals_the_eager_solve(lift, newton_solution):
+    """solve is jittable end to end (a goal as a traced argument); inside jit it reports a status
+    instead of raising."""
+    solved = jax.jit(lambda goal: lie_opt.solve(lift.with_boundary(goal=goal), "newton"))(
+        jnp.asarray([PI / 2, 0.0]))
+    assert int(solved.status) == Status.CONVERGED
+    assert int(solved.iterations) == int(newton_solution.iterations)
+    assert_close(solved.params, newton_solution.params, "batch_vs_solo", "jitted vs eager optimum")
+
+
+# ------------------------------------------------------------------ results
+def test_result_samples_the_trajectory(lift, newton_solution, two_link_xml):
+    """Result.sample: boundary values, and the states and torques against independent oracles:
+    scipy's BSpline of the solution's control points (q, dq/dt, d2q/dt2) and MuJoCo's
+    mj_inverse on those states."""
+    s = newton_solution.sample(num=11)
+    assert s["q"].shape == (11, 2) and s["tau"].shape == (11, 2)
+    assert_close(s["q"][0], [-PI / 2, 0], "lie_identity", "start")
+    assert_close(s["q"][-1], [PI / 2, 0], "lie_identity", "goal")
+    assert_close(s["tau"], jax.vmap(lambda *x: lie_opt.inverse_dynamics(lift.dynamics.model, *x))(
+        s["q"], s["qd"], s["qdd"]), "lie_identity", "torques")
+
+    p, T = newton_solution.problem, newton_solution.duration()
+    assert_close(s["t"], np.linspace(0.0, T, 11), "lie_identity", "sample times")
+    curve = BSpline(np.asarray(p.spline.knots), np.asarray(p.control_points(newton_solution.params)),
+                    p.spline.degree)
+    u = s["t"] / T
+    ref = [curve(u), curve.derivative(1)(u) / T, curve.derivative(2)(u) / T**2]
+    for key, want in zip(("q", "qd", "qdd"), ref):
+        assert_close(s[key], want, "spline_basis", f"sampled {key} vs scipy BSpline")
+    mj = mujoco.MjModel.from_xml_path(two_link_xml)
+    mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    d = mujoco.MjData(mj)
+    tau = np.empty_like(s["tau"])
+    for k in range(len(u)):
+        d.qpos[:], d.qvel[:], d.qacc[:] = ref[0][k], ref[1][k], ref[2][k]
+        mujoco.mj_inverse(mj, d)
+        tau[k] = d.qfrc_inverse
+    assert_close(s["tau"], tau, "id_vs_mujoco", "sampled torques vs mj_inverse")
+
+
+def test_optimized_torques_replayed_in_mujoco_reproduce_the_motion(two_link_xml, newton_solution):
+    """Open loop, RK4 at dt = 1e-3 with the torque at each step's midpoint (second order)."""
+    mj = mujoco.MjModel.from_xml_path(two_link_xml)
+    mj.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    mj.opt.timestep = dt = 1e-3
+    d = mujoco.MjData(mj)
+    steps = int(round(newton_solution.duration() / dt))
+    tau = np.asarray(newton_solution.torques(t=(np.arange(steps) + 0.5) * dt))
+    d.qpos[:] = [-PI / 2, 0.0]
+    for k in range(steps):
+        d.ctrl[:] = tau[k]
+        mujoco.mj_step(mj, d)
+    err = np.max(np.abs(d.qpos - [PI / 2, 0.0]))
+    assert err < 1e-3, f"final joint error {err:.2e} rad"
+
+
+# ------------------------------------------------------------------ batches
+@pytest.mark.parametrize("B", [128, pytest.param(1024, marks=pytest.mark.slow)])
+def test_batch_of_two_link_pairs_matches_solo_solves(lift, B):
+    rng = np.random.default_rng(4)
+    starts = rng.uniform(-PI, PI, (B, 2))
+    goals = rng.uniform(-PI, PI, (B, 2))
+    res = lie_opt.solve_batch(lift, starts, goals, max_iter=60)
+    assert res.cost.shape == (B,)
+    assert np.mean(np.asarray(res.status) == Status.CONVERGED) > 0.98
+    for i in rng.choice(B, 3, replace=False):
+        solo = lie_opt.solve(lift.with_boundary(starts[i], goals[i]), max_iter=60, throw=False)
+        assert int(solo.status) == int(res.status[i])
+        assert_close(res.params[i], solo.params, "batch_vs_solo", f"member {i}")
+
+
+@pytest.mark.parametrize("B", [16, pytest.param(256, marks=pytest.mark.slow)])
+def test_batch_of_seven_joint_pairs(B):
+    from lie_opt.models.generators import random_chain_xml
+
+    model = lie_opt.load_mjcf(random_chain_xml(7, seed=5, prismatic_fraction=0.0))
+    rng = np.random.default_rng(5)
+    starts, goals = rng.uniform(-1, 1, (2, B, 7))
+    p = lie_opt.MinEffortProblem(model, starts[0], goals[0], 1.0, num_control_points=8)
+    res = lie_opt.solve_batch(p, starts, goals, max_iter=40)
+    assert np.mean(np.asarray(res.status) == Status.CONVERGED) > 0.9
+    for i in (0, B - 1):
+        solo = lie_opt.solve(p.with_boundary(starts[i], goals[i]), max_iter=40, throw=False)
+        assert int(solo.status) == int(res.status[i])
+        assert_close(res.params[i], solo.params, "batch_vs_solo", f"member {i}")
+
+
+def test_bad_members_do_not_spoil_a_batch(lift):
+    """10% of 256 members get NaN starts or far-away goals (which exhaust the iteration budget or
+    fail otherwise); every other member's result is bit-for-bit the clean batch's."""
+    rng = np.random.default_rng(6)
+    B = 256
+    starts = rng.uniform(-PI, PI, (B, 2))
+    goals = rng.uniform(-PI, PI, (B, 2))
+    clean = lie_opt.solve_batch(lift, starts, goals, max_iter=30)
+    bad = rng.choice(B, B // 10, replace=False)
+    starts_bad, goals_bad = starts.copy(), goals.copy()
+    starts_bad[bad[::2]] = np.nan
+    goals_bad[bad[1::2]] = 1e4
+    dirty = lie_opt.solve_batch(lift, starts_bad, goals_bad, max_iter=30)
+    st = np.asarray(dirty.status)
+    assert np.all(st[bad[::2]] == Status.NON_FINITE)
+    assert np.all(np.isfinite(np.asarray(dirty.cost)[bad[1::2]]))
+    good = np.setdiff1d(np.arange(B), bad)
+    np.testing.assert_array_equal(np.asarray(dirty.params)[good], np.asarray(clean.params)[good])
+    np.testing.assert_array_equal(st[good], np.asarray(clean.status)[good])
+    np.testing.assert_array_equal(np.asarray(dirty.iterations)[good],
+                                  np.asarray(clean.iterations)[good])
+
+
+# ------------------------------------------------------------------ fresh processes
+def _python(script: str, xla_flags: str) -> subprocess.CompletedProcess:
+    """Run ``script`` in a fresh interpreter (the same lie_opt: PYTHONPATH and cwd are
+    inherited) with float64 on and XLA_FLAGS replaced."""
+    env = dict(os.environ, JAX_ENABLE_X64="1", LIE_OPT_NO_CACHE="1", XLA_FLAGS=xla_flags)
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=600, env=env)
+
+
+SHARDING_SCRIPT = textwrap.dedent(
+    """
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from importlib import resources
+    import lie_opt
+    from jax.sharding import Mesh
+
+    assert jnp.zeros(1).dtype == jnp.float64
+    assert len(jax.devices()) == 4, jax.devices()
+    model = lie_opt.load_mjcf(str(resources.files("lie_opt.models") / "two_link.xml"))
+    p = lie_opt.MinEffortProblem(model, [-1.0, 0.0], [1.0, 0.0], 1.0)
+    rng = np.random.default_rng(0)
+    B = 38  # not a multiple of 4: exercises the padding
+    starts, goals = rng.uniform(-3, 3, (2, B, 2))
+    starts[5] = np.nan  # a failed member stays failed, in its place
+    ref = lie_opt.solve_batch(p, starts, goals, max_iter=40)
+    for devices in ("all", Mesh(np.array(jax.devices()[:2]), ("b",))):
+        sh = lie_opt.solve_batch(p, starts, goals, max_iter=40, devices=devices)
+        assert sh.params.shape == ref.params.shape
+        np.testing.assert_array_equal(np.asarray(sh.status), np.asarray(ref.status))
+        np.testing.assert_allclose(np.asarray(sh.params), np.asarray(ref.params), rtol=1e-9, atol=1e-9)
+        # Iteration counts may differ by a step where |grad| lands on the tolerance within
+        # rounding (per-device kernels sum in another order); costs agree to rounding.
+        np.testing.assert_allclose(np.asarray(sh.cost), np.asarray(ref.cost), rtol=1e-12)
+        assert sh.sample(num=3, i=7)["q"].shape == (3, 2)
+    assert int(ref.status[5]) == int(lie_opt.Status.NON_FINITE)
+    print("SHARDED_OK")
+    """
+)
+
+
+def test_sharded_batch_equals_unsharded_on_four_cpu_devices():
+    """solve_batch on 4 CPU devices simulated in a fresh process: the sharded batch (padded to a
+    multiple of 4) equals the unsharded one, in the caller's order."""
+    out = _python(SHARDING_SCRIPT, "--xla_force_host_platform_device_count=4")
+    assert out.returncode == 0 and "SHARDED_OK" in out.stdout, out.stderr[-3000:]
+
+
+DEFAULT_OPT_SCRIPT = textwrap.dedent(
+    """
+    import json
+    import os
+    import jax.numpy as jnp
+    import numpy as np
+    import lie_opt
+
+    assert "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", "")
+    assert jnp.zeros(1).dtype == jnp.float64
+    p = lie_opt.MinEffortProblem(lie_opt.models.two_link(), [-np.pi / 2, 0.0], [np.pi / 2, 0.0], 1.0)
+    r = lie_opt.solve(p, "newton", throw=False)
+    print(json.dumps(dict(status=int(r.status), iterations=int(r.iterations), cost=float(r.cost),
+                          params=np.asarray(r.params).tolist())))
+    """
+)
+
+
+def test_solve_with_default_xla_optimization(newton_solution):
+    """The suite compiles at XLA's optimisation level 0 (conftest.py); users get the default.
+    A Newton solve of the lift compiled with the default options, in a fresh process, converges
+    to the optimum found here, in the same number of iterations."""
+    flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split()
+                     if "xla_backend_optimization_level" not in f)
+    out = _python(DEFAULT_OPT_SCRIPT, flags)
+    assert out.returncode == 0, out.stderr[-3000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["status"] == Status.CONVERGED
+    assert got["iterations"] == int(newton_solution.iterations)
+    assert got["cost"] == pytest.approx(float(newton_solution.cost), rel=1e-12)
+    assert_close(got["params"], newton_solution.params, "xla_opt_level", "default vs level 0")
