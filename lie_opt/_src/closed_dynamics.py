@@ -79,14 +79,18 @@ def _dependent_positions(static, leaves, qa):
 
 @_dependent_positions.defjvp
 def _dependent_positions_jvp(static, primals, tangents):
-    """Implicit function theorem: h(q_a, q_p(q_a)) = 0 => dq_p = -J_p^-1 J_a dq_a = H dq_a.
-    The model and reference are not differentiated (their tangents are ignored)."""
+    """Implicit function theorem (docs/closed_chains.md §3): h(q_a, q_p; model) = 0 gives
+    dq_p = -J_p^-1 (J_a dq_a + dh/dmodel . dmodel), the model's arrays (link lengths, frames)
+    included; the reference only picks the branch and has no derivative."""
     leaves, qa = primals
-    _, dqa = tangents
+    dleaves, dqa = tangents
     qp = _dependent_positions(static, leaves, qa)
     dyn = jax.tree_util.tree_unflatten(static, leaves)
-    J = constraint_jacobian(dyn.model, dyn.assemble(qa, qp))[dyn.idx_rows]
-    dqp = -jnp.linalg.solve(J[:, dyn.idx_dependent], J[:, dyn.idx_independent] @ dqa)
+    q = dyn.assemble(qa, qp)
+    J = constraint_jacobian(dyn.model, q)[dyn.idx_rows]
+    h_of = lambda lv: closure_residual(jax.tree_util.tree_unflatten(static, lv).model, q)[dyn.idx_rows]
+    _, dh = jax.jvp(h_of, (leaves,), (dleaves,))
+    dqp = -jnp.linalg.solve(J[:, dyn.idx_dependent], J[:, dyn.idx_independent] @ dqa + dh)
     return qp, dqp
 
 

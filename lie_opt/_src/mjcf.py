@@ -23,6 +23,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Sequence
 
+import jax
 import numpy as np
 
 from . import lie
@@ -152,7 +153,10 @@ def _screw(mj, mujoco, j: int) -> np.ndarray:
 
 def _exp_screw(S: np.ndarray, theta: float) -> np.ndarray:
     """exp([S] theta) (4, 4) as a numpy array (docs/spatial_algebra.md §2)."""
-    return np.asarray(lie.exp(np.asarray(S, dtype=np.float64) * theta))
+    return np.asarray(_exp(np.asarray(S, dtype=np.float64) * theta))
+
+
+_exp = jax.jit(lie.exp)  # one compilation, instead of one per primitive op
 
 
 def _body_inertia(mj, b: int, T_link_body: np.ndarray) -> np.ndarray:

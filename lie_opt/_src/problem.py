@@ -178,6 +178,15 @@ class MinEffortProblem:
             changes["duration"] = _duration("duration", duration)
         return replace(self, **changes)
 
+    def with_model(self, model: Model) -> "MinEffortProblem":
+        """The same problem on ``model``, a model of the same structure with other numbers (e.g.
+        traced inertias or home frames, to differentiate a solve with respect to them). Not
+        re-validated; build time choices (a closed chain's rows and reference) are kept."""
+        old = self.dynamics.model
+        if jax.tree_util.tree_structure(model) != jax.tree_util.tree_structure(old):
+            raise ValueError("model: expected a model of the problem's structure (use model.replace)")
+        return replace(self, dynamics=replace(self.dynamics, model=model))
+
     def unpack(self, theta: Array) -> tuple[Array, Array]:
         """theta -> (free control points (K - 6, n), duration T)."""
         n, kf = self.num_coordinates, self.spline.num_free

@@ -261,7 +261,7 @@ def _valid_input(problem: MinEffortProblem) -> Array:
     return jnp.isfinite(T) & (T > 0)
 
 
-def _solve(problem, theta0, method, derivatives, hessian, max_iter, gtol, atol, max_ls):
+def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls):
     """One solve as one while-loop. Each pass evaluates the current point once (J and grad J,
     with the Hessian for Newton), tests convergence there, and takes the method's step; so the
     program holds one copy of each evaluation."""
@@ -317,8 +317,42 @@ def _solve(problem, theta0, method, derivatives, hessian, max_iter, gtol, atol, 
     s = jax.lax.while_loop(lambda s: s.status == Status.RUNNING, body, state0)
     closure = problem.dynamics.closure_status(*problem.trajectory(s.theta))
     status = jnp.where((s.status != Status.INVALID_INPUT) & (closure != Status.CONVERGED), closure, s.status)
-    return Result(s.theta, s.cost, jnp.linalg.norm(s.grad), status.astype(jnp.int32), s.iteration,
-                  s.history, problem)
+    cost = jnp.where(status == Status.INVALID_INPUT, jnp.nan, s.cost)
+    return s.theta, cost, jnp.linalg.norm(s.grad), status.astype(jnp.int32), s.iteration, s.history
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5, 6, 7, 8))
+def _optimum(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls):
+    """The solve, differentiable in the problem by the implicit function theorem."""
+    return _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls)
+
+
+@_optimum.defjvp
+def _optimum_jvp(method, derivatives, hessian, max_iter, max_ls, primals, tangents):
+    """At a converged optimum grad J(theta*, p) = 0, so dtheta* = -H^-1 d(grad J)/dp . dp with the
+    exact Hessian H, and dJ* = dJ/dp . dp + grad J . dtheta* (docs/optimization.md §6). The
+    initial guess and tolerances have no derivative; members that did not converge get NaN."""
+    problem, theta0, gtol, atol = primals
+    dproblem = tangents[0]
+    out = _optimum(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls)
+    theta, status = out[0], out[3]
+    _, _, H = problem.cost_grad_hessian(theta, derivatives, "exact")
+    grad = lambda p: p.cost_and_grad(theta, derivatives)[1]
+    _, dgrad = jax.jvp(grad, (problem,), (dproblem,))
+    dtheta = -jnp.linalg.solve(H, dgrad)
+    _, dcost = jax.jvp(lambda p, th: p.cost(th), (problem, theta), (dproblem, dtheta))
+    ok = status == Status.CONVERGED
+    dtheta, dcost = jnp.where(ok, dtheta, jnp.nan), jnp.where(ok, dcost, jnp.nan)
+    float0 = lambda a: np.zeros(np.shape(a), jax.dtypes.float0)
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, (out[2], out[5]))
+    return out, (dtheta, dcost, zeros[0], float0(out[3]), float0(out[4]), zeros[1])
+
+
+def _solve(problem, theta0, method, derivatives, hessian, max_iter, gtol, atol, max_ls):
+    theta, cost, grad_norm, status, iterations, history = _optimum(
+        problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls
+    )
+    return Result(theta, cost, grad_norm, status, iterations, history, problem)
 
 
 def print_history(result: Result) -> None:
