@@ -26,7 +26,8 @@ from .problem import HESSIANS, MinEffortProblem
 from .pytree import pytree_dataclass, replace
 from .status import Status
 
-__all__ = ["Result", "History", "SolveError", "solve", "solve_batch", "METHODS"]
+__all__ = ["Result", "History", "SolveError", "solve", "solve_batch", "solve_multistart",
+           "multistart_guesses", "METHODS"]
 
 METHODS = ("newton", "bfgs", "steepest_descent")
 
@@ -492,6 +493,68 @@ def solve_batch(
     with _precision(matmul_precision):
         res = _sharded(problem, *padded, mesh, *args)
     return jax.tree_util.tree_map(lambda a: a[:B], _with_problem(res, problem, starts, goals, durations))
+
+
+def multistart_guesses(problem: MinEffortProblem, num_starts: int, seed: int = 0,
+                       spread: float = 0.25) -> np.ndarray:
+    """(num_starts, P) initial guesses: the straight line first, then the straight line with
+    every free control point moved by a normal draw of standard deviation ``spread`` times the
+    coordinate's range (its joint range where finite, else max(|goal - start|, 1)). The
+    duration (free time) is not perturbed. Deterministic for a seed."""
+    if int(num_starts) < 1:
+        raise ValueError(f"num_starts: must be >= 1, got {num_starts}")
+    if not spread >= 0:
+        raise ValueError(f"spread: must be >= 0, got {spread}")
+    line = np.asarray(problem.initial_guess())
+    nc, kf = problem.num_coordinates, problem.spline.num_free
+    rng_ = np.asarray(problem.dynamics.coordinate_range, dtype=float)
+    width = rng_[:, 1] - rng_[:, 0]
+    span = np.maximum(np.abs(np.asarray(problem.goal[0] - problem.start[0])), 1.0)
+    sigma = spread * np.where(np.isfinite(width), width, span)  # (nc,)
+    noise = np.random.default_rng(seed).normal(size=(int(num_starts), kf, nc)) * sigma
+    noise[0] = 0.0
+    guesses = np.tile(line, (int(num_starts), 1))
+    guesses[:, : kf * nc] += noise.reshape(int(num_starts), -1)
+    return guesses
+
+
+def solve_multistart(
+    problem: MinEffortProblem,
+    num_starts: int = 16,
+    seed: int = 0,
+    method: str = "newton",
+    derivatives: str = "analytic",
+    *,
+    spread: float = 0.25,
+    hessian: str = "exact",
+    max_iter: int = 200,
+    gtol: float = 1e-8,
+    atol: float = 0.0,
+    max_linesearch_steps: int = 40,
+    matmul_precision: str | None = "float32",
+) -> tuple[Result, Result]:
+    """Solve from ``num_starts`` initial guesses (:func:`multistart_guesses`) in one vmapped
+    call (in parallel on a GPU) and return (best, members): the converged member of least cost
+    as a single :class:`Result` (the least finite cost if none converged), and every member as a
+    batched Result (leading axis num_starts; member 0 started from the straight line)."""
+    _check_args(method, derivatives, hessian, max_iter)
+    inits = jnp.asarray(multistart_guesses(problem, num_starts, seed, spread))
+    args = (method, derivatives, hessian, int(max_iter), gtol, atol, int(max_linesearch_steps))
+    with _precision(matmul_precision):
+        members = _from_inits(problem, inits, *args)
+    cost = np.asarray(members.cost)
+    ok = np.asarray(members.converged) & np.isfinite(cost)
+    pool = ok if ok.any() else np.isfinite(cost)
+    best = int(np.argmin(np.where(pool, cost, np.inf))) if pool.any() else 0
+    return members.member(best), members
+
+
+@functools.partial(
+    jax.jit, static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls")
+)
+def _from_inits(problem, inits, method, derivatives, hessian, max_iter, gtol, atol, max_ls):
+    one = lambda th: _solve(problem, th, method, derivatives, hessian, max_iter, gtol, atol, max_ls)
+    return jax.vmap(one)(inits)
 
 
 MATMUL_PRECISIONS = ("float32", "tensorfloat32", "bfloat16", "highest", "high", "default")
