@@ -97,3 +97,29 @@ def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift
     per_member = jax.jit(jax.jacobian(lambda g: batch(g).cost))(goals)  # (3, 3, 2)
     assert np.all(np.isnan(np.asarray(per_member)[2, 2]))
     assert np.all(np.isfinite(np.asarray(per_member)[:2, :2]))
+
+
+def test_grad_with_respect_to_the_whole_problem_and_a_traced_model(lift):
+    """jax.grad of the optimal effort with respect to the problem pytree itself (here: its
+    weight W) matches re-solves; a tree problem can be built from a traced model; a closed
+    chain asks for with_model instead."""
+    model, _ = lift
+    problem = lie_opt.MinEffortProblem(model, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0, 9, weight=[1.0, 2.0])
+    effort = jax.jit(lambda p: lie_opt.solve(p, gtol=1e-12, atol=1e-9, throw=False).cost)
+    g = jax.jit(jax.grad(effort))(problem)
+    assert isinstance(g, lie_opt.MinEffortProblem)
+    w22 = lambda w: effort(problem.with_weight(np.diag([1.0, w])))
+    fd = (w22(2.0 + H) - w22(2.0 - H)) / (2 * H)
+    assert_close(g.weight[1, 1], fd, "implicit_vs_resolve_fd", "d J* / d W_22")
+
+    def built_inside(s):
+        m = model.replace(inertias=model.inertias * s)
+        p = lie_opt.MinEffortProblem(m, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0, 9)
+        return lie_opt.solve(p, gtol=1e-12, atol=1e-9, throw=False).cost
+
+    fd = (built_inside(1.0 + H) - built_inside(1.0 - H)) / (2 * H)
+    assert_close(jax.grad(built_inside)(1.0), fd, "implicit_vs_resolve_fd", "traced model")
+    closed = lie_opt.load_mjcf(four_bar_xml())
+    with pytest.raises(ValueError, match="with_model"):
+        jax.grad(lambda s: lie_opt.MinEffortProblem(
+            closed.replace(home=closed.home * s), [0.0], [0.6], 1.0, 7).cost(jnp.zeros(1)))(1.0)

@@ -155,6 +155,11 @@ class ClosedChainDynamics(Dynamics):
     ):
         if not model.loops:
             raise ValueError("model: ClosedChainDynamics needs a model with loop closures")
+        if any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(model)):
+            raise ValueError(
+                "model: a closed chain's closure rows are chosen from concrete numbers; build the "
+                "problem with a concrete model, then pass the traced one to problem.with_model"
+            )
         n = model.n
         act = tuple(model.actuated)
         if independent is None:

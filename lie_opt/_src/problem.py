@@ -178,6 +178,18 @@ class MinEffortProblem:
             changes["duration"] = _duration("duration", duration)
         return replace(self, **changes)
 
+    def with_weight(self, weight: ArrayLike) -> "MinEffortProblem":
+        """The same problem with effort weight W ((m,) or (m, m)); concrete values are checked
+        as the constructor checks them, traced ones taken as given (to differentiate in W)."""
+        m = self.dynamics.num_torques
+        if isinstance(weight, jax.core.Tracer):
+            W = jnp.diag(weight) if weight.shape == (m,) else weight
+            if W.shape != (m, m):
+                raise ValueError(f"weight: expected shape ({m},) or ({m}, {m}), got {weight.shape}")
+        else:
+            W = jnp.asarray(check_weight("weight", weight, m))
+        return replace(self, weight=W)
+
     def with_model(self, model: Model) -> "MinEffortProblem":
         """The same problem on ``model``, a model of the same structure with other numbers (e.g.
         traced inertias or home frames, to differentiate a solve with respect to them). Not
