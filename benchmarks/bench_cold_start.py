@@ -7,7 +7,10 @@ cache the first process left ("again"); then the whole command ``lie-opt run CAS
 newton --no-figures`` cold and again (case studies only).
 
     python benchmarks/bench_cold_start.py [--cases two_link closed_chain rower panda]
-                                          [--out benchmarks/results/cold_start_cpu.json]
+                                          [--baseline DIR] [--out FILE.json]
+
+``--baseline DIR``: a checkout of another version of lie_opt (e.g. ``git worktree add DIR REV``)
+whose command is timed the same way in the same run, side by side.
 """
 
 from __future__ import annotations
@@ -97,16 +100,16 @@ def child(case: str) -> dict:
     return out
 
 
-def _run(cmd: list[str], env: dict) -> tuple[float, str]:
+def _run(cmd: list[str], env: dict, cwd: str | None = None) -> tuple[float, str]:
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=cwd)
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}")
     return wall, p.stdout
 
 
-def measure(case: str) -> dict:
+def measure(case: str, baseline: str | None = None) -> dict:
     row = dict(case=case)
     with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
         env = dict(os.environ, LIE_OPT_CACHE_DIR=cache)
@@ -120,8 +123,13 @@ def measure(case: str) -> dict:
                    "--no-figures", "--out", out]
             with tempfile.TemporaryDirectory() as cli_cache:
                 env_cli = dict(env, LIE_OPT_CACHE_DIR=cli_cache)
-                row["command_cold_s"] = _run(cli, env_cli)[0]
-                row["command_again_s"] = _run(cli, env_cli)[0]
+                row["command_cold_s"] = _run(cli, env_cli, out)[0]
+                row["command_again_s"] = _run(cli, env_cli, out)[0]
+            if baseline is not None:
+                env_base = dict(env, PYTHONPATH=str(Path(baseline).resolve()))
+                base_cli = [a for a in cli if a != "--no-cache"]
+                row["baseline_command_cold_s"] = _run(base_cli, env_base, out)[0]
+                row["baseline_command_again_s"] = _run(base_cli, env_base, out)[0]
     return row
 
 
@@ -129,6 +137,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
     ap.add_argument("--out", default=None, help="JSON file for the results")
+    ap.add_argument("--baseline", default=None, help="a checkout of another lie_opt version")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -139,16 +148,18 @@ def main() -> None:
 
     rows = []
     for case in args.cases:
-        row = measure(case)
+        row = measure(case, args.baseline)
         rows.append(row)
         c, a = row["cold"], row["again"]
         print(f"{case:13s} trace {c['trace_s']:5.2f} s  lower {c['lower_s']:5.2f} s  compile "
               f"{c['compile_s']:6.2f} s ({c['stablehlo_lines']} lines)  first {c['first_run_s']:.3f} s  "
               f"warm {c['warm_run_s'] * 1e3:7.1f} ms | again: compile {a['compile_s']:5.2f} s, "
               f"process {c['process_s']:5.1f} -> {a['process_s']:5.1f} s | command "
-              f"{row.get('command_cold_s', float('nan')):5.1f} -> {row.get('command_again_s', float('nan')):5.1f} s",
-              flush=True)
+              f"{row.get('command_cold_s', float('nan')):5.1f} -> {row.get('command_again_s', float('nan')):5.1f} s"
+              f" (baseline {row.get('baseline_command_cold_s', float('nan')):5.1f} -> "
+              f"{row.get('baseline_command_again_s', float('nan')):5.1f} s)", flush=True)
     record = dict(machine=lie_opt.machine_info(), load=os.getloadavg(), rows=rows,
+                  baseline=args.baseline, command=" ".join(sys.argv),
                   time_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
     if args.out:
         Path(args.out).write_text(json.dumps(record, indent=1))

@@ -1,18 +1,16 @@
-"""Shared pieces of the benchmark suites: JAX set-up, the timing helper, machine info, the JSON
-writer and the model store (MJCF, or Models exported to a folder for machines without MuJoCo).
+"""What the suites share: JAX set-up, timing, the context that collects records, machine info,
+JSON files, and the model store (MJCF, or the Models pickled by ``export-models``).
 
-Nothing here imports jax or mujoco at import time: :func:`setup_jax` must run first (it sets
-``JAX_PLATFORMS`` and ``jax_enable_x64``), and mujoco is imported only where a model is built
-from MJCF.
+Importing this module imports neither jax nor mujoco: :func:`setup_jax` runs first.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
 import pickle
-import platform
 import statistics
 import subprocess
 import sys
@@ -20,42 +18,26 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-SCHEMA_VERSION = 1
+import numpy as np
+
 REPO = Path(__file__).resolve().parent.parent
+CHAIN_SEED = 0  # random_chain_N is random_chain_xml(N, seed=CHAIN_SEED)
 
 
-# ------------------------------------------------------------------------------ JAX set-up
 def setup_jax(device: str, dtype: str):
-    """Pick the backend and the float width before anything touches jax; returns jax.
-
-    device "cpu" forces the CPU backend (JAX_PLATFORMS=cpu); "gpu" asserts that jax's default
-    backend is a GPU (and fails loudly otherwise). dtype "float64" enables jax_enable_x64.
-    """
-    if device not in ("cpu", "gpu"):
-        raise SystemExit(f"--device: expected cpu or gpu, got {device!r}")
-    if dtype not in ("float64", "float32"):
-        raise SystemExit(f"--dtype: expected float64 or float32, got {dtype!r}")
+    """Pick the backend and float width before anything is traced; fail if the device is absent."""
     if device == "cpu" and "jax" not in sys.modules:
         os.environ["JAX_PLATFORMS"] = "cpu"  # must precede the first import of jax
     import jax
 
     jax.config.update("jax_enable_x64", dtype == "float64")
     backend = jax.default_backend()
-    if device == "gpu":
-        if backend not in ("gpu", "cuda", "rocm"):
-            raise SystemExit(
-                f"--device gpu: jax's default backend is {backend!r} (devices {jax.devices()}); "
-                "no GPU backend is present (install jax[cuda12] / jax[cuda13], check nvidia-smi)"
-            )
-    elif backend != "cpu":
-        raise SystemExit(f"--device cpu: jax's default backend is {backend!r}, expected 'cpu'")
-    return jax
+    if (backend in ("gpu", "cuda", "rocm")) if device == "gpu" else backend == "cpu":
+        return jax
+    raise SystemExit(f"--device {device}: jax's default backend is {backend!r} ({jax.devices()})")
 
 
-# ------------------------------------------------------------------------------ machine info
-from lie_opt.cli import cpu_model  # noqa: E402  (one reader of the CPU model)
-
-
+# ------------------------------------------------------------------------------ machine
 def load_average() -> list[float] | None:
     try:
         return [round(x, 2) for x in os.getloadavg()]
@@ -63,322 +45,267 @@ def load_average() -> list[float] | None:
         return None
 
 
-def _git(*args: str) -> str | None:
-    """Read-only git queries (commit, dirty flag) for provenance; None if git is unavailable."""
+def _git(*args: str) -> str | None:  # read-only queries
     try:
-        r = subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=10)
-        return r.stdout.strip() if r.returncode == 0 else None
+        r = subprocess.run(["git", "--no-optional-locks", *args], cwd=REPO, capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
+    return r.stdout.strip() if r.returncode == 0 else None
 
 
-def machine_info() -> dict:
-    """Where and with what the numbers were taken (goes into every JSON file)."""
-    import jax
-    import jaxlib
-
-    devs = jax.devices()
-    status = _git("status", "--porcelain", "--untracked-files=no")
-    return dict(
-        platform=platform.platform(),
-        python=platform.python_version(),
-        cpu_model=cpu_model(),
-        cpu_count=os.cpu_count(),
-        jax=jax.__version__,
-        jaxlib=jaxlib.__version__,
-        backend=jax.default_backend(),
-        devices=[f"{d.platform}:{getattr(d, 'device_kind', '')}" for d in devs],
-        device_kind=getattr(devs[0], "device_kind", devs[0].platform),
-        device_count=len(devs),
-        x64=bool(jax.config.jax_enable_x64),
-        load_average=load_average(),
-        git_commit=_git("rev-parse", "HEAD"),
-        git_dirty=None if status is None else bool(status),
-        time_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    )
+def utc() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
-def env_tag(dtype: str) -> dict:
-    """The short provenance block attached to every single record."""
+def machine() -> dict:
+    """``lie_opt.machine_info()`` plus backend, device kind, x64, load average, git commit, time."""
     import jax
 
-    dev = jax.devices()[0]
-    return dict(machine=cpu_model(), device_kind=getattr(dev, "device_kind", dev.platform),
-                backend=jax.default_backend(), jax=jax.__version__, dtype=dtype,
-                load1=(load_average() or [None])[0])
+    import lie_opt
+
+    dev, dirty = jax.devices()[0], _git("status", "--porcelain", "--untracked-files=no")
+    return dict(lie_opt.machine_info(), backend=jax.default_backend(),
+                device_kind=getattr(dev, "device_kind", dev.platform), device_count=jax.device_count(),
+                x64=bool(jax.config.jax_enable_x64), load_average=load_average(),
+                git_commit=_git("rev-parse", "HEAD"), git_dirty=None if dirty is None else bool(dirty), time_utc=utc())
 
 
 # ------------------------------------------------------------------------------ timing
-def _block(out):
-    import jax
-
-    return jax.block_until_ready(out)
-
-
 def _stats(samples: list[float]) -> dict:
     s = sorted(samples)
-    if len(s) >= 4:
-        q1, _, q3 = statistics.quantiles(s, n=4, method="inclusive")
-    else:
-        q1, q3 = s[0], s[-1]
-    return dict(median=statistics.median(s), min=s[0], max=s[-1], q1=q1, q3=q3,
-                iqr=q3 - q1, samples=s)
+    q1, _, q3 = statistics.quantiles(s, n=4, method="inclusive") if len(s) >= 4 else (s[0], 0, s[-1])
+    return dict(median=statistics.median(s), min=s[0], max=s[-1], q1=q1, q3=q3, iqr=q3 - q1, samples=s)
 
 
-def memory_of(compiled) -> dict | None:
-    """XLA's buffer assignment of a compiled executable (``jax.jit(f).lower(...).compile()``):
-    bytes of arguments, outputs, temporaries and generated code; ``peak_bytes`` = arguments +
-    outputs + temporaries, the device memory the call holds at most (aliasing ignored).
-    None where the backend does not report it."""
+def memory_of(fn, *args) -> dict | None:
+    """XLA's buffer assignment of jit function ``fn`` at ``args``: bytes of arguments, outputs,
+    temporaries and code; peak_bytes = arguments + outputs + temporaries. None if not reported."""
     try:
-        m = compiled.memory_analysis()
-    except Exception:  # noqa: BLE001 - backends without memory analysis
+        m = fn.lower(*args).compile().memory_analysis()  # the executable the calls used (cached)
+    except Exception:  # noqa: BLE001 - not a jit function, or no memory analysis on this backend
         return None
     if m is None:
         return None
-    out = {k: int(getattr(m, f"{k}_size_in_bytes", 0) or 0)
-           for k in ("argument", "output", "temp", "generated_code")}
-    out["peak_bytes"] = out["argument"] + out["output"] + out["temp"]
-    return out
+    out = {k: int(getattr(m, f"{k}_size_in_bytes", 0) or 0) for k in ("argument", "output", "temp", "generated_code")}
+    return dict(out, peak_bytes=out["argument"] + out["output"] + out["temp"])
 
 
-def time_fn(
-    fn: Callable,
-    *args,
-    repeats: int = 7,
-    min_repeat_s: float = 0.02,
-    max_number: int = 2000,
-    budget_s: float = 8.0,
-    compiled: bool = True,
-) -> dict:
-    """Time ``fn(*args)`` (a jitted function, or any callable returning arrays).
+def time_fn(fn: Callable, *args, repeats: int = 7, min_repeat_s: float = 0.02, max_number: int = 2000,
+            budget_s: float = 8.0) -> dict:
+    """Time ``fn(*args)``, every call blocked until ready (latency, not pipelined throughput).
 
-    compile_s: the first call, block_until_ready included (trace + compile + one run) when
-    ``compiled``; for plain C/Python callables it is just the first call.
-    Then each of ``repeats`` repeats runs the call ``number`` times (every call blocked until
-    ready: latency, not pipelined throughput), ``number`` chosen so that one repeat lasts at least
-    ``min_repeat_s``; per-call times are the repeat's time / number. Slow calls get fewer repeats
-    (at least 3) so one measurement stays within about ``budget_s``.
-    Returns compile_s and run (median, min, max, q1, q3, iqr, samples: seconds per call), with
-    repeats and number.
+    compile_s = the first call (trace + compile + one run). Then ``repeats`` repeats (fewer, but
+    at least 3, where they would pass ``budget_s``) of ``number`` calls each, ``number`` chosen so
+    that a repeat lasts >= ``min_repeat_s``. run = seconds per call: median, min, max, q1, q3, iqr
+    and the samples. memory = :func:`memory_of`.
     """
+    import jax
+
     t0 = time.perf_counter()
-    _block(fn(*args))
-    first = time.perf_counter() - t0
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    _block(fn(*args))
+    jax.block_until_ready(fn(*args))
     one = time.perf_counter() - t0
     number = int(min(max_number, max(1, math.ceil(min_repeat_s / max(one, 1e-9)))))
-    per_repeat = one * number
-    k = int(max(3, min(repeats, budget_s // max(per_repeat, 1e-9))))
-    # A slow call (number == 1) already gave one sample: the calibration call.
-    samples = [one] if number == 1 else []
+    k = int(max(3, min(repeats, budget_s // max(one * number, 1e-9))))
+    samples = [one] if number == 1 else []  # a slow call's calibration run is a sample
     while len(samples) < k:
         t0 = time.perf_counter()
         for _ in range(number):
-            _block(fn(*args))
+            jax.block_until_ready(fn(*args))
         samples.append((time.perf_counter() - t0) / number)
-    memory = None
-    if compiled and hasattr(fn, "lower"):  # a jax.jit function: XLA's memory analysis
-        try:
-            memory = memory_of(fn.lower(*args).compile())
-        except Exception:  # noqa: BLE001 - e.g. non-array arguments
-            memory = None
-    return dict(compile_s=first if compiled else None, first_call_s=first, run=_stats(samples),
-                repeats=k, number=number, memory=memory)
+    return dict(compile_s=compile_s, run=_stats(samples), repeats=k, number=number, memory=memory_of(fn, *args))
 
 
 def time_loop(call: Callable[[int], Any], count: int, repeats: int = 7) -> dict:
-    """Time a Python loop ``for i in range(count): call(i)`` (C libraries: MuJoCo, Pinocchio);
-    per-call seconds = loop time / count, median and spread over ``repeats`` loops (after one
-    warm-up loop)."""
-    for i in range(count):
-        call(i)
+    """Time ``for i in range(count): call(i)`` (C/C++ peers) after a warm-up loop: per call =
+    loop time / count, spread over ``repeats`` loops."""
     samples = []
-    for _ in range(repeats):
+    for _ in range(repeats + 1):
         t0 = time.perf_counter()
         for i in range(count):
             call(i)
         samples.append((time.perf_counter() - t0) / count)
-    return dict(compile_s=None, run=_stats(samples), repeats=repeats, number=count)
+    return dict(compile_s=None, run=_stats(samples[1:]), repeats=repeats, number=count, memory=None)
 
 
-def per_item(timing: dict, items: int) -> dict:
-    """The run statistics divided by the number of items (states, solves) per call."""
-    r = timing["run"]
-    return {k: (v / items if k != "samples" else [x / items for x in v]) for k, v in r.items()}
+@dataclasses.dataclass
+class Context:
+    """What a suite's ``run(cfg, ctx)`` gets: the model store, dtype and machine block, a log, and
+    the records and notes it collects."""
+
+    store: "ModelStore"
+    dtype: str
+    machine: dict
+    suite: str
+    log: Callable[[str], None] = print
+    records: list = dataclasses.field(default_factory=list)
+    notes: list = dataclasses.field(default_factory=list)
+
+    def note(self, text: str) -> None:
+        if f"{self.suite}: {text}" not in self.notes:
+            self.notes.append(f"{self.suite}: {text}")
+
+    def record(self, name: str, timing: dict, items: int = 1, **fields) -> dict:
+        """Append one timed figure: ``fields``, compile_s, run (seconds per call), per_item (run /
+        items, e.g. per state), items_per_call, repeats, number, memory and env (provenance)."""
+        run, m = timing["run"], self.machine
+        r = dict(suite=self.suite, name=name, **fields, compile_s=timing["compile_s"], run=run,
+                 per_item={k: [x / items for x in v] if k == "samples" else v / items for k, v in run.items()},
+                 items_per_call=items, repeats=timing["repeats"], number=timing["number"], memory=timing["memory"],
+                 env=dict(machine=m["cpu"], device_kind=m["device_kind"], backend=m["backend"], jax=m["jax"],
+                          dtype=fields.get("dtype", self.dtype), load1=(load_average() or [None])[0]))
+        self.records.append(r)
+        return r
+
+
+def states(n: int, count: int, seed: int) -> tuple[np.ndarray, ...]:
+    """(q, qd, qdd, lam), each (count, n), uniform in [-1, 1]."""
+    rng = np.random.default_rng(seed)
+    return tuple(rng.uniform(-1.0, 1.0, (count, n)) for _ in range(4))
+
+
+def rel_err(a, b) -> float:
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    return float(np.max(np.abs(a - b)) / max(1e-300, float(np.max(np.abs(b)))))
+
+
+def fmt_s(s: float | None) -> str:
+    if s is None:
+        return "-"
+    unit, f = next((u, f) for u, f in (("s", 1), ("ms", 1e3), ("us", 1e6)) if s * f >= 1 or u == "us")
+    return f"{s * f:.3g} {unit}"
 
 
 # ------------------------------------------------------------------------------ JSON
-def _jsonable(x):
-    try:
-        import numpy as np
-    except ImportError:  # pragma: no cover
-        np = None
+def _plain(x):
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): _plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if np is not None:
-        if isinstance(x, np.generic):
-            return x.item()
-        if isinstance(x, np.ndarray):
-            return x.tolist()
-    if hasattr(x, "__array__") and hasattr(x, "shape"):
-        return _jsonable(np.asarray(x))
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic) or hasattr(x, "__array__") and hasattr(x, "shape"):
+        return _plain(np.asarray(x).tolist())
     if isinstance(x, float) and not math.isfinite(x):
         return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
     return x
 
 
-def write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Write ``obj`` as indented JSON (numpy/jax values converted), atomically."""
-    path = Path(path)
+def write_json(path, obj) -> Path:
+    """Indented JSON (numpy and jax values converted), written atomically."""
+    path, tmp = Path(path), Path(f"{path}.tmp")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(_jsonable(obj), f, indent=1)
-        f.write("\n")
+    tmp.write_text(json.dumps(_plain(obj), indent=1) + "\n")
     os.replace(tmp, path)
     return path
 
 
-def read_json(path: str | os.PathLike):
-    with open(path) as f:
-        return json.load(f)
+def read_json(path):
+    return json.loads(Path(path).read_text())
 
 
 # ------------------------------------------------------------------------------ models
-QUICK_CHAIN = 7  # the 7-joint random chain of the hessian_vs_params and batch suites
-CHAIN_SEED = 0
+def xml_of(name: str) -> str:
+    """The MJCF of two_link, planar_chain_N or random_chain_N."""
+    from lie_opt.models import generators, path
 
-
-def _model_to_plain(model) -> dict:
-    """Model -> plain dict of numpy arrays and Python values (picklable without lie_opt's
-    classes, independent of jax)."""
-    import dataclasses
-
-    import numpy as np
-
-    out = {}
-    for f in dataclasses.fields(model):
-        v = getattr(model, f.name)
-        if f.name == "loops":
-            v = [{g.name: (np.asarray(getattr(lp, g.name)) if g.metadata.get("array") else
-                           getattr(lp, g.name)) for g in dataclasses.fields(lp)} for lp in v]
-        elif f.metadata.get("array"):
-            v = np.asarray(v)
-        out[f.name] = v
-    return out
-
-
-def _model_from_plain(d: dict):
-    import jax.numpy as jnp
-
-    from lie_opt.model import LoopClosure, Model
-
-    kw = dict(d)
-    kw["loops"] = tuple(
-        LoopClosure(**{k: (jnp.asarray(v) if k in ("frame_a", "frame_b") else v) for k, v in lp.items()})
-        for lp in d["loops"]
-    )
-    for k, v in d.items():
-        if k != "loops" and hasattr(v, "dtype"):
-            kw[k] = jnp.asarray(v)
-    return Model(**kw)
-
-
-def _build(name: str):
-    """Build model ``name`` from MJCF (needs mujoco). Names: two_link, planar_chain_N,
-    random_chain_N, case_<two_link|closed_chain|rower> (a case-study dict)."""
-    import lie_opt
-    import lie_opt.models
-    from lie_opt.models import generators
-
+    family, _, n = name.rpartition("_")
     if name == "two_link":
-        return lie_opt.models.two_link()
-    if name.startswith("planar_chain_"):
-        return lie_opt.load_mjcf(generators.planar_chain_xml(int(name.rsplit("_", 1)[1])))
-    if name.startswith("random_chain_"):
-        n = int(name.rsplit("_", 1)[1])
-        return lie_opt.load_mjcf(generators.random_chain_xml(n, seed=CHAIN_SEED))
+        return path("two_link").read_text()
+    if family == "planar_chain":
+        return generators.planar_chain_xml(int(n))
+    if family == "random_chain":
+        return generators.random_chain_xml(int(n), seed=CHAIN_SEED)
+    raise KeyError(f"no MJCF for model {name!r}")
+
+
+def build(name: str):
+    """Model ``name`` from MJCF (needs mujoco); case_<name>: the case-study dict."""
+    import lie_opt
+
     if name.startswith("case_"):
         return lie_opt.models.case_study(name[len("case_"):])
-    raise KeyError(f"unknown benchmark model {name!r}")
+    return lie_opt.models.two_link() if name == "two_link" else lie_opt.load_mjcf(xml_of(name))
 
 
-def xml_of(name: str) -> str:
-    """The MJCF text of a model name (peers build MuJoCo / Pinocchio models from it)."""
-    import lie_opt.models
-    from lie_opt.models import generators
+def _to_plain(obj) -> dict:  # a Model or LoopClosure as numpy arrays and Python values
+    return {f.name: [_to_plain(lp) for lp in getattr(obj, f.name)] if f.name == "loops" else
+            getattr(obj, f.name) if f.metadata.get("static") else np.asarray(getattr(obj, f.name))
+            for f in dataclasses.fields(obj)}
 
-    if name == "two_link":
-        return lie_opt.models.path("two_link").read_text()
-    if name.startswith("planar_chain_"):
-        return generators.planar_chain_xml(int(name.rsplit("_", 1)[1]))
-    if name.startswith("random_chain_"):
-        return generators.random_chain_xml(int(name.rsplit("_", 1)[1]), seed=CHAIN_SEED)
-    raise KeyError(f"no MJCF for {name!r}")
+
+def _from_plain(d: dict):
+    import jax.numpy as jnp
+
+    from lie_opt import LoopClosure, Model
+
+    arrays = lambda kw: {k: jnp.asarray(v) if isinstance(v, np.ndarray) else v for k, v in kw.items()}
+    kw = dict(arrays(d), loops=tuple(LoopClosure(**arrays(lp)) for lp in d["loops"]))
+    return Model(**{"tree_walk": "auto", **kw})  # a pickle without tree_walk gets the default
 
 
 class ModelStore:
-    """Models by name, from MJCF (default) or from a folder written by ``export-models``
-    (``--models DIR``: no mujoco needed)."""
+    """Models by name, built from MJCF, or loaded from an ``export-models`` folder (no mujoco)."""
 
-    def __init__(self, folder: str | os.PathLike | None = None):
+    def __init__(self, folder=None):
         self.folder = None if folder is None else Path(folder)
+        self.source = "mjcf" if folder is None else f"exported:{folder}"
         self._cache: dict[str, Any] = {}
         if self.folder is not None and not (self.folder / "index.json").is_file():
-            raise SystemExit(f"--models {self.folder}: no index.json there (run export-models)")
-
-    @property
-    def source(self) -> str:
-        return "mjcf" if self.folder is None else f"exported:{self.folder}"
-
-    def available(self, name: str) -> bool:
-        return self.folder is None or (self.folder / f"{name}.pkl").is_file()
+            raise SystemExit(f"--models {folder}: no index.json there (run export-models)")
 
     def get(self, name: str):
-        if name not in self._cache:
-            if self.folder is None:
-                self._cache[name] = _build(name)
-            else:
-                p = self.folder / f"{name}.pkl"
-                if not p.is_file():
-                    raise KeyError(f"model {name!r} is not in {self.folder} (export it on a machine "
-                                   "with mujoco: python -m benchmarks export-models DIR)")
-                with open(p, "rb") as f:
-                    blob = pickle.load(f)
-                if blob["kind"] == "model":
-                    obj = _model_from_plain(blob["model"])
-                else:
-                    obj = dict(blob["case"], model=_model_from_plain(blob["case"]["model"]))
-                self._cache[name] = obj
-        return self._cache[name]
-
-
-def export_models(folder: str | os.PathLike, names: list[str]) -> dict:
-    """Pickle each named model (jax arrays -> numpy) into ``folder``, with an index.json."""
-    import numpy as np
-
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    index = {}
-    for name in names:
-        obj = _build(name)
-        if isinstance(obj, dict):
-            case = {k: (np.asarray(v) if hasattr(v, "shape") else v) for k, v in obj.items()}
-            case["model"] = _model_to_plain(obj["model"])
-            blob = dict(kind="case", case=case)
-            n = obj["model"].n
+        if name in self._cache:
+            return self._cache[name]
+        if self.folder is None:
+            obj = build(name)
         else:
-            blob = dict(kind="model", model=_model_to_plain(obj))
-            n = obj.n
+            p = self.folder / f"{name}.pkl"
+            if not p.is_file():
+                raise KeyError(f"model {name!r} is not in {self.folder} (export-models on a machine with mujoco)")
+            blob = pickle.loads(p.read_bytes())
+            obj = _from_plain(blob["model"]) if blob["kind"] == "model" else \
+                dict(blob["case"], model=_from_plain(blob["case"]["model"]))
+        self._cache[name] = obj
+        return obj
+
+
+def export_models(folder, names: list[str]) -> dict:
+    """Pickle each named model (arrays as numpy) into ``folder``, with an index.json."""
+    import lie_opt
+
+    folder, index = Path(folder), {}
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        obj = build(name)
+        if isinstance(obj, dict):
+            case = {k: np.asarray(v) if hasattr(v, "shape") else v for k, v in obj.items()}
+            blob, n = dict(kind="case", case=dict(case, model=_to_plain(obj["model"]))), obj["model"].n
+        else:
+            blob, n = dict(kind="model", model=_to_plain(obj)), obj.n
         p = folder / f"{name}.pkl"
-        with open(p, "wb") as f:
-            pickle.dump(dict(blob, schema=SCHEMA_VERSION), f, protocol=4)
+        p.write_bytes(pickle.dumps(dict(blob, schema=1), protocol=4))
         index[name] = dict(file=p.name, n=n, bytes=p.stat().st_size)
-    write_json(folder / "index.json", dict(schema=SCHEMA_VERSION, models=index,
-                                           made_on=cpu_model(), time_utc=time.strftime(
-                                               "%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
+    write_json(folder / "index.json", dict(schema=1, models=index, made_on=lie_opt.machine_info()["cpu"], time_utc=utc()))
     return index
+
+
+# ------------------------------------------------------------------------------ problems
+def problem(store: ModelStore, name: str, K: int):
+    """MinEffortProblem on model ``name``, 1 s, K control points: the two-link arm from
+    (-pi/2, 0) to (pi/2, 0), other models between seeded random poses in [-0.5, 0.5]."""
+    import lie_opt
+
+    model = store.get(name)
+    start, goal = ([-np.pi / 2, 0.0], [np.pi / 2, 0.0]) if name == "two_link" else \
+        np.random.default_rng(7).uniform(-0.5, 0.5, (2, model.n))
+    return lie_opt.MinEffortProblem(model, start=start, goal=goal, duration=1.0, num_control_points=K)
+
+
+def case_problem(store: ModelStore, case: str):
+    """The case study ``case`` (two_link, closed_chain, rower) as its MinEffortProblem."""
+    import lie_opt
+
+    cs = store.get(f"case_{case}")
+    return lie_opt.MinEffortProblem(cs["model"], cs["start"], cs["goal"], cs["duration"],
+                                    int(cs["num_control_points"]), **cs["closed_kwargs"])

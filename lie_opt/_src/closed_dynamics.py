@@ -243,7 +243,10 @@ class ClosedChainDynamics(Dynamics):
 
     @property
     def coordinate_range(self) -> Array:
-        return self.model.joint_range[self.idx_independent]
+        rng = self.model.joint_range
+        if isinstance(rng, jax.core.Tracer):
+            return rng[self.idx_independent]
+        return jnp.asarray(np.asarray(rng)[self.idx_independent])  # no op-by-op dispatch
 
     def dependent_positions(self, qa: Array) -> Array:
         """q_p(q_a) (n - na,) by the dependent solve; differentiable (implicit function theorem)."""

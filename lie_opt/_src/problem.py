@@ -43,14 +43,16 @@ def _split(x: Array, n: int) -> tuple[Array, Array, Array]:
 def _boundary(name: str, value: ArrayLike, n: int) -> Array:
     """(n,) -> (3, n) with zero qd, qdd; (3, n) as is; anything else raises naming ``name``.
     Concrete values must be finite (traced ones are checked by the solver's status)."""
-    a = jnp.asarray(value, dtype=float)
+    traced = isinstance(value, jax.core.Tracer)
+    xp = jnp if traced else np  # concrete values: numpy, no op-by-op dispatch
+    a = xp.asarray(value, dtype=float)
     if a.shape == (n,):
-        a = jnp.concatenate([a[None], jnp.zeros((2, n), a.dtype)])
+        a = xp.concatenate([a[None], xp.zeros((2, n), a.dtype)])
     if a.shape != (3, n):
         raise ValueError(f"{name}: expected shape ({n},) or (3, {n}) = (q, qd, qdd), got {a.shape}")
-    if not isinstance(a, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(a))):
+    if not traced and not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: contains NaN or inf")
-    return a
+    return jnp.asarray(a)
 
 
 def _duration(name: str, value: ArrayLike) -> Array:

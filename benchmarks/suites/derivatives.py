@@ -1,0 +1,121 @@
+"""Time per state of inverse dynamics and its derivatives, lie_opt's analytic passes against
+autodiff, on ``{model}_chain_n`` (random_chain_xml(n, seed=0), or planar_chain_xml(n)).
+
+Every JAX figure is jit(vmap(f)) over ``batch`` states, per state = call / batch; the full
+second-derivative tensor runs fewer states at large n (``second_budget`` bytes of intermediates).
+The analytic passes run on the model's own tree walk ("auto"); autodiff runs with the walk
+unrolled (up to n = ``max_loop_autodiff``) and as lax.scan. Pinocchio's rnea and
+computeRNEADerivatives are timed per state in a Python loop.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import lie_opt
+from lie_opt import autodiff
+
+from ..common import fmt_s, rel_err, states, time_fn, time_loop, xml_of
+
+
+def variants(model) -> dict:
+    """(quantity, variant) -> f(q, qd, qdd, lam) for one state; variant "analytic" is lie_opt's."""
+    n = model.n
+    tau = lambda x: lie_opt.inverse_dynamics(model, x[:n], x[n : 2 * n], x[2 * n :])
+    cat = lambda *a: jnp.concatenate(a)
+    return {
+        ("id", "analytic"): lambda q, qd, qdd, lam: lie_opt.inverse_dynamics(model, q, qd, qdd),
+        ("first", "analytic"): lambda q, qd, qdd, lam: jnp.concatenate(
+            lie_opt.inverse_dynamics_derivatives(model, q, qd, qdd), axis=1),
+        ("first", "jax.jacfwd"): lambda q, qd, qdd, lam: jnp.concatenate(
+            autodiff.inverse_dynamics_derivatives_autodiff(model, q, qd, qdd), axis=1),
+        ("first", "jax.jacrev"): lambda q, qd, qdd, lam: jax.jacrev(tau)(cat(q, qd, qdd)),
+        ("second", "analytic"): lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_second_derivatives(
+            model, q, qd, qdd),
+        ("second", "jax.hessian"): lambda q, qd, qdd, lam: jax.hessian(tau)(cat(q, qd, qdd)),
+        ("second", "jax.jacfwd(jax.jacfwd)"): lambda q, qd, qdd, lam:
+            autodiff.inverse_dynamics_second_derivatives_autodiff(model, q, qd, qdd),
+        ("contracted", "analytic"): lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_contracted_hessian(
+            model, q, qd, qdd, lam),
+        ("contracted", "jax.hessian(lam . tau)"): lambda q, qd, qdd, lam:
+            autodiff.inverse_dynamics_contracted_hessian_autodiff(model, q, qd, qdd, lam),
+    }
+
+
+def pinocchio_rows(ctx, xml: str, Q, QD, QDD, ref: dict, repeats: int, **fields) -> None:
+    """Record pin.rnea and pin.computeRNEADerivatives per call, looped over the states Q, QD, QDD
+    (model from pin.buildModelFromMJCF), checked against lie_opt's ``ref["id"|"first"]``."""
+    import tempfile
+
+    try:
+        import pinocchio as pin
+    except ImportError:
+        return ctx.note("pinocchio is not installed (pip install pin): Pinocchio rows skipped")
+    with tempfile.NamedTemporaryFile("w", suffix=".xml") as fh:
+        fh.write(xml)
+        fh.flush()
+        try:
+            pm = pin.buildModelFromMJCF(fh.name)
+        except Exception as e:  # noqa: BLE001 - Pinocchio's MJCF parser is partial
+            return ctx.note(f"pin.buildModelFromMJCF failed ({type(e).__name__}: {e}): skipped")
+    pm = pm[0] if isinstance(pm, tuple) else pm
+    pd, n = pm.createData(), Q.shape[1]
+    if pm.nv != n:
+        return ctx.note(f"Pinocchio's model has nv = {pm.nv}, not {n}: skipped")
+
+    def first(i):
+        pin.computeRNEADerivatives(pm, pd, Q[i], QD[i], QDD[i])
+        M = np.triu(pd.M) + np.triu(pd.M, 1).T  # Pinocchio fills the upper triangle
+        return np.concatenate([pd.dtau_dq, pd.dtau_dv, M], axis=1)
+
+    k = min(20, len(ref["id"]), len(Q))
+    checks = dict(id=rel_err([pin.rnea(pm, pd, Q[i], QD[i], QDD[i]) for i in range(k)], ref["id"][:k]),
+                  first=rel_err([first(i) for i in range(k)], ref["first"][:k]))
+    for quantity, api in (("id", "rnea"), ("first", "computeRNEADerivatives")):
+        call = getattr(pin, api)
+        t = time_loop(lambda i: call(pm, pd, Q[i], QD[i], QDD[i]), len(Q), repeats)
+        ctx.record(f"pinocchio/{quantity}/n{n}", t, impl="pinocchio", method="C++", quantity=quantity,
+                   n=n, batch=1, dtype="float64 (C++)", api=f"pin.{api}",
+                   check_rel_err_vs_lie_opt=checks[quantity], **fields)
+        ctx.log(f"  n={n:3d} pinocchio {api}: {fmt_s(t['run']['median'])} per call")
+
+
+def run(cfg: dict, ctx) -> dict:
+    floor = time_fn(jax.jit(lambda x: x + 1.0), jnp.ones(3), repeats=cfg["repeats"])
+    ctx.record("dispatch_floor", floor, impl="jax", method="-", quantity="dispatch_floor", n=0, batch=1)
+    for n in cfg["ns"]:
+        name = f"{cfg['model']}_chain_{n}"
+        model = ctx.store.get(name)
+        fns = {walk: variants(model.replace(tree_walk=walk)) for walk in ("auto", "loop", "scan")}
+        ref = {}  # analytic outputs at the first 8 states, which autodiff is checked against
+        for quantity, variant in fns["auto"]:  # each quantity's analytic pass comes first
+            method = "analytic" if variant == "analytic" else "autodiff"
+            if method == "autodiff" and quantity == "second" and n > cfg["max_autodiff_tensor"]:
+                continue
+            B = cfg["batch"]
+            if quantity == "second":  # ~4 stacked (n, 6, 3n, 3n) intermediates per state
+                B = min(B, max(8, int(cfg["second_budget"] / (4 * n * 6 * (3 * n) ** 2 * 8))))
+            args = [jnp.asarray(a) for a in states(n, B, seed=n)]
+            walks = ["auto"] if method == "analytic" else \
+                ["loop", "scan"] if n <= cfg["max_loop_autodiff"] else ["scan"]
+            for walk in walks:
+                f = jax.jit(jax.vmap(fns[walk][quantity, variant]))
+                t = time_fn(f, *args, repeats=cfg["repeats"])
+                out = np.asarray(f(*args)[:8])
+                check = dict(check_rel_err_vs_analytic=rel_err(out, ref[quantity])) if quantity in ref else {}
+                ref.setdefault(quantity, out)
+                ctx.record(f"{quantity}/{variant}/{walk}/n{n}", t, items=B, impl="lie_opt", method=method,
+                           quantity=quantity, variant=variant, walk=walk, n=n, batch=B, model=name, **check)
+                ctx.log(f"  n={n:3d} {quantity:10s} {variant:24s} {walk:4s} vmap {B:5d}: compile "
+                        f"{t['compile_s']:.2f} s, {fmt_s(t['run']['median'] / B)} per state")
+        if cfg["pinocchio"]:
+            Q, QD, QDD, _ = states(n, cfg["batch"], seed=n)
+            pinocchio_rows(ctx, xml_of(name), Q, QD, QDD, ref, cfg["repeats"], model=name)
+    return dict(what="jit(vmap(f)) over `batch` states, per state = call / batch; Pinocchio: a "
+                "Python loop over the states, per call")
+
+
+def models(cfg: dict) -> list[str]:
+    return [f"{cfg['model']}_chain_{n}" for n in cfg["ns"]]
