@@ -1,4 +1,6 @@
-"""The `lie-opt` command end to end: one Newton run of the two-link case writes its files."""
+"""Tests for the `lie-opt` command line (cli.py): one Newton run of the two-link case end to
+end writes its tables, results and figures; `list` names the case studies; an unknown case is a
+clear error."""
 
 import json
 

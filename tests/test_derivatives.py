@@ -1,34 +1,36 @@
-"""Tests for lie_opt.derivatives: the analytic recursions against their autodiff twins
-(lie_opt.autodiff), central finite differences and Pinocchio, plus the identities they must
-satisfy.
-
-Compile time dominates on CPU, so every pass is jitted once per model topology and vmapped over
-a small batch of states (random ones with a tip wrench, and one near q = qd = 0 without);
-model variants that only change array leaves (gravity off, joint-space terms) reuse the compile,
-and so do the finite differences (same batch size). Autodiff references beyond n = 3 are traced
-with the tree walk in scan mode (compile time independent of n): the same jax.jacfwd /
-jax.hessian of the same RNEA.
-"""
+"""Tests for lie_opt's derivative passes (derivatives.py, autodiff.py): the analytic first,
+second and contracted second derivatives of the inverse dynamics against their autodiff twins
+(lie_opt.autodiff), central finite differences, MuJoCo's finite-differenced inverse dynamics
+(mjd_inverseFD) and Pinocchio's RNEA derivatives, the identities they must satisfy (zero
+blocks, dtau/dqdd = M), dispatch on ``method``, vmap, and bad arguments."""
 
 import functools
+import tempfile
 from pathlib import Path
 
+import hypothesis.strategies as st
 import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from scipy.spatial.transform import Rotation
 
-jax.config.update("jax_enable_x64", True)
+import lie_opt
+from lie_opt import autodiff as AD
+from lie_opt._src import derivatives as D
+from lie_opt._src.tree import AUTO_SCAN_THRESHOLD
+from lie_opt.models.generators import branched_tree_xml, random_chain_xml
 
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+from tolerances import assert_close
 
-import lie_opt  # noqa: E402
-from lie_opt import autodiff as AD  # noqa: E402
-from lie_opt._src import derivatives as D  # noqa: E402
-from lie_opt._src.tree import AUTO_SCAN_THRESHOLD  # noqa: E402
-from lie_opt.models.generators import branched_tree_xml, random_chain_xml  # noqa: E402
-
-from tolerances import assert_close  # noqa: E402
+# Compile time dominates on CPU, so every pass is jitted once per model topology and vmapped over
+# a small batch of states (random ones with a tip wrench, and one near q = qd = 0 without);
+# model variants that only change array leaves (gravity off, joint-space terms) reuse the
+# compile, and so do the finite differences (same batch size). Autodiff references beyond n = 3
+# are traced with the tree walk in scan mode (compile time independent of n): the same
+# jax.jacfwd / jax.hessian of the same RNEA.
 
 MODELS = Path(lie_opt.__file__).parent / "models"
 
@@ -168,7 +170,10 @@ def test_analytic_derivatives(name):
     """Against autodiff: dtau/dx and lam . d2tau for every model, the full tensor up to n = 7;
     each model with gravity, without, and with joint-space terms, with a tip wrench and at a
     near-zero state. Against central differences at one state. Identities: exact zero blocks
-    (tau is linear in qdd; M does not depend on qd), symmetry, lam . tensor = contracted pass."""
+    (tau is linear in qdd; M does not depend on qd), symmetry, lam . tensor = contracted pass.
+    The contracted pass symmetrizes its result (H = M + M^T), so its symmetry is checked
+    against references that are not symmetrized: the transposed autodiff Hessian (jacfwd of
+    jacfwd, or jax.hessian) and the transposed finite differences of lam . dtau/dx."""
     amode, admode, what = CASES[name]
     full = bool(what)
     m0 = model(name)
@@ -180,12 +185,16 @@ def test_analytic_derivatives(name):
             assert_close(got[key], ref[key], "analytic_vs_autodiff", f"{name}/{variant} {key}")
         H = got["H"]
         assert np.all(H[:, 2 * n :, 2 * n :] == 0) and np.all(H[:, n : 2 * n, 2 * n :] == 0)
-        assert_close(H, np.swapaxes(H, -1, -2), "derivative_symmetry", "contracted symmetric")
+        if "H" in ref:
+            assert_close(H, np.swapaxes(ref["H"], -1, -2), "analytic_vs_autodiff",
+                         f"{name}/{variant} contracted pass = transposed autodiff Hessian")
         if full:
             T = got["T"]
             assert np.all(T[:, :, 2 * n :, 2 * n :] == 0)
             assert np.all(T[:, :, n : 2 * n, 2 * n :] == 0)
             assert_close(T, np.swapaxes(T, -1, -2), "derivative_symmetry", f"{name} d2tau symmetric")
+            assert_close(T, np.swapaxes(ref["T"], -1, -2), "analytic_vs_autodiff",
+                         f"{name}/{variant} d2tau = transposed autodiff tensor")
             lam_T = np.einsum("ki,kiab->kab", np.asarray(args[3]), T)
             assert_close(lam_T, H, "analytic_vs_autodiff", "lam . d2tau = contracted pass")
 
@@ -213,6 +222,7 @@ def test_analytic_derivatives(name):
     assert_close(got["J"][0], fd["tau"], "finite_difference", f"{name} dtau/dx")
     lam_fd = np.einsum("i,iab->ab", lam, fd["J"])
     assert_close(got["H"][0], lam_fd, "finite_difference", f"{name} lam.d2tau")
+    assert_close(got["H"][0], lam_fd.T, "finite_difference", f"{name} lam.d2tau = transposed FD")
     if full:
         assert_close(got["T"][0], fd["J"], "finite_difference", f"{name} d2tau")
 
@@ -287,9 +297,9 @@ def test_bad_arguments_name_the_argument():
 
 
 def test_first_derivatives_match_pinocchio():
-    """An external oracle: Pinocchio's computeRNEADerivatives on the same MJCF."""
-    pin = pytest.importorskip("pinocchio")
-    import tempfile
+    """An external oracle: Pinocchio's computeRNEADerivatives on the same MJCF (Pinocchio, package
+    ``pin``, is in the dev extra: a missing install fails, it does not skip)."""
+    import pinocchio as pin
 
     xml = random_chain_xml(7, seed=7, prismatic_fraction=0.4)  # = model("chain7")
     with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False) as fh:
@@ -307,3 +317,66 @@ def test_first_derivatives_match_pinocchio():
         M = np.triu(data.M) + np.triu(data.M, 1).T  # Pinocchio fills the upper triangle
         ref = np.concatenate([data.dtau_dq, data.dtau_dv, M], 1)
         assert_close(J[k], ref, "analytic_vs_pinocchio", f"state {k}")
+
+
+def _mujoco_with_passive_terms(xml: str, seed: int):
+    """(MjModel, Model) of an MJCF with random armature, damping, stiffness and spring reference
+    on every joint; constraints off, Euler integrator (mjd_inverseFD rejects RK4)."""
+    mj = mujoco.MjModel.from_xml_string(xml)
+    rng = np.random.default_rng(seed)
+    mj.dof_armature[:] = rng.uniform(0.01, 0.5, mj.nv)
+    mj.dof_damping[:] = rng.uniform(0.1, 2.0, mj.nv)
+    mj.jnt_stiffness[:] = rng.uniform(0.5, 5.0, mj.njnt)
+    mj.qpos_spring[:] = rng.uniform(-0.5, 0.5, mj.nq)
+    mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    mj.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    return mj, lie_opt.from_mujoco(mj)
+
+
+def _mujoco_inverse_fd(mj, q, qd, qdd, eps=1e-6):
+    """d qfrc_inverse / d (qpos, qvel, qacc), (n, 3n), by mjd_inverseFD: its forward differences
+    with steps +eps and -eps, averaged (central differences). MuJoCo's outputs are transposed."""
+    d = mujoco.MjData(mj)
+    d.qpos[:], d.qvel[:], d.qacc[:] = q, qd, qdd
+    out = []
+    for step in (eps, -eps):
+        blocks = [np.zeros((mj.nv, mj.nv)) for _ in range(3)]
+        mujoco.mjd_inverseFD(mj, d, step, False, *blocks, None, None, None, None)
+        out.append(np.concatenate([b.T for b in blocks], 1))
+    return 0.5 * (out[0] + out[1])
+
+
+@pytest.mark.parametrize("name", ["chain7", "tree13"])
+def test_first_derivatives_match_mujoco_inverse_fd(name):
+    """An external oracle that always runs: MuJoCo's finite-differenced inverse dynamics
+    (mjd_inverseFD) against the analytic dtau/dx, on a chain with hinges and slides and on a
+    branched tree, with armature, damping and springs on every joint."""
+    xml = random_chain_xml(7, seed=7, prismatic_fraction=0.4) if name == "chain7" else branched_tree_xml(seed=1)
+    mj, m = _mujoco_with_passive_terms(xml, seed=12)
+    assert np.all(np.asarray(m.damping) > 0) and "prismatic" in m.joint_kinds
+    q, qd, qdd, lam, f = states(m.n, seed=6, count=BATCH - 1)
+    amode, _, what = CASES[name]
+    J = analytic(m, (q, qd, qdd, lam, jnp.zeros_like(f)), bool(what), amode)["J"]
+    for k in range(BATCH):
+        ref = _mujoco_inverse_fd(mj, *(np.asarray(a[k]) for a in (q, qd, qdd)))
+        assert_close(J[k], ref, "finite_difference", f"{name} state {k} vs mjd_inverseFD")
+
+
+@given(st.integers(0, 1000), st.integers(2, 5))
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_analytic_derivatives_equal_autodiff_on_random_models(seed, n):
+    model = lie_opt.load_mjcf(random_chain_xml(n, seed=seed))
+    rng = np.random.default_rng(seed)
+    q, qd, qdd = rng.normal(size=(3, n))
+    lam = rng.normal(size=n)
+
+    @jax.jit  # one compile is ~4x faster than op-by-op dispatch of these recursions
+    def both(model, q, qd, qdd, lam):
+        return [(lie_opt.inverse_dynamics_derivatives(model, q, qd, qdd, method=m),
+                 lie_opt.inverse_dynamics_contracted_hessian(model, q, qd, qdd, lam, method=m))
+                for m in ("analytic", "autodiff")]
+
+    (first, hess), (first_ad, hess_ad) = both(model, q, qd, qdd, lam)
+    for a, b in zip(first, first_ad):
+        assert_close(a, b, "analytic_vs_autodiff", "first derivatives")
+    assert_close(hess, hess_ad, "analytic_vs_autodiff", "contracted Hessian")

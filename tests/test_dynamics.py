@@ -1,37 +1,42 @@
-"""Tests for lie_opt.dynamics: MuJoCo (mj_inverse, mj_fullM, mj_kinematics, mj_forward,
-mj_applyFT, and mjx.inverse) as the oracle on the same compiled models, identities as checks.
+"""Tests for lie_opt's tree dynamics (dynamics.py): inverse dynamics, external wrenches, mass
+matrix, bias and gravity torques, forward dynamics and body poses against MuJoCo (mj_inverse,
+mj_applyFT, mj_fullM, mj_forward, mj_kinematics, mjx.inverse) on the same compiled models, for
+chains, trees, multi-joint bodies, the Panda and UR5 and the spanning trees of the shipped
+closed chains; the mass matrix against the unsymmetrized autodiff Jacobian dtau/dqdd; the
+energy balance along spline motions; both tree-walk modes, jit and vmap; and the shape and dtype
+checks of every entry point."""
 
-Every model is compiled once by MuJoCo; lie_opt reads that same ``MjModel``
-(``lie_opt.from_mujoco``), so both sides see the same doubles. MuJoCo's constraint forces (joint
-limits, contacts, equality constraints) are switched off with ``mjDSBL_CONSTRAINT`` where states
-leave the joint ranges or loops are open; lie_opt does not model them (they act only when a
-limit is violated or a constraint is active). The Panda is also compared WITH its limits active,
-at states inside them.
-"""
+import functools
+import glob
+import importlib.util
+import os
+import site
+import sys
+import tempfile
+import warnings
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
+import hypothesis.strategies as st
 import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from tolerances import assert_close
 
-jax.config.update("jax_enable_x64", True)
+import lie_opt
+from lie_opt import lie
+from lie_opt.models import generators
+from lie_opt.models.generators import random_chain_xml
 
-import functools  # noqa: E402
-import glob  # noqa: E402
-import importlib.util  # noqa: E402
-import os  # noqa: E402
-import site  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import warnings  # noqa: E402
-import xml.etree.ElementTree as ET  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import jax.numpy as jnp  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from tolerances import assert_close  # noqa: E402
-
-import lie_opt  # noqa: E402
-from lie_opt.models import generators  # noqa: E402
+# Every model is compiled once by MuJoCo; lie_opt reads that same ``MjModel``
+# (``lie_opt.from_mujoco``), so both sides see the same doubles. MuJoCo's constraint forces
+# (joint limits, contacts, equality constraints) are switched off with ``mjDSBL_CONSTRAINT``
+# where states leave the joint ranges or loops are open; lie_opt does not model them (they act
+# only when a limit is violated or a constraint is active). The Panda is also compared WITH its
+# limits active, at states inside them.
 
 MODELS_DIR = Path(lie_opt.__file__).parent / "models"
 NUM_STATES = 16
@@ -61,14 +66,15 @@ def _urdf_case(relpath: str):
     lie_opt loads the URDF itself (resolving its meshes); MuJoCo's reference is compiled from the
     same URDF with its visual/collision geometry removed (no contacts; dynamics uses only
     ``<inertial>``). Mimic joints are removed first: MuJoCo turns them into joint equality
-    constraints, which lie_opt rejects (see test_errors.py).
+    constraints, which lie_opt rejects (see test_model.py). example-robot-data is in the dev
+    extra: a missing install fails, it does not skip.
     """
     share = _example_robot_data_share()
     if share is None:
-        pytest.skip("example-robot-data is not installed (pip install example-robot-data)")
+        pytest.fail("example-robot-data is not installed (pip install -e '.[dev]')")
     path = share / "example-robot-data" / "robots" / relpath
     if not path.is_file():
-        pytest.skip(f"example-robot-data has no {relpath}")
+        pytest.fail(f"example-robot-data has no {relpath}")
     root = ET.parse(path).getroot()
     for joint in root.iter("joint"):
         for mimic in joint.findall("mimic"):
@@ -114,12 +120,11 @@ CASES = {
     "panda": lambda: _urdf_case("panda_description/urdf/panda.urdf"),
     "ur5": lambda: _urdf_case("ur_description/urdf/ur5_robot.urdf"),
     # The spanning trees of the closed-chain case studies (their loops cut; MuJoCo's equality
-    # constraints off): extra coverage, in the slow set.
+    # constraints off).
     "closed_chain_tree": lambda: _xml_case((MODELS_DIR / "closed_chain.xml").read_text()),
     "rower_tree": lambda: _xml_case((MODELS_DIR / "rower.xml").read_text()),
 }
-SLOW = {"closed_chain_tree", "rower_tree"}
-ALL = [pytest.param(k, marks=pytest.mark.slow) if k in SLOW else k for k in CASES]
+ALL = list(CASES)
 # Cases compared with MuJoCo's joint limits left ON (states are drawn inside the ranges).
 LIMITS_ON = {"panda"}
 # XLA's compile time, not the run time, dominates these tests (seconds per model for the
@@ -158,7 +163,8 @@ def _random_states(model, rng, k, inside_limits=False):
     qd = 2.0 * rng.normal(size=(k, n))
     qdd = 3.0 * rng.normal(size=(k, n))
     f_ext = rng.normal(size=(k, n, 6)) * _wrench_mask(model)[:, None]
-    return dict(q=q, qd=qd, qdd=qdd, f_ext=f_ext)
+    tau = 5.0 * rng.normal(size=(k, n))  # drawn last: the other states do not depend on it
+    return dict(q=q, qd=qd, qdd=qdd, f_ext=f_ext, tau=tau)
 
 
 def _owner_bodies(model, mj):
@@ -187,7 +193,7 @@ def _mujoco_reference(mj, model, states):
     n, k = model.n, len(states["q"])
     owner = _owner_bodies(model, mj)
     ref = {key: [] for key in ("tau", "tau_fext", "bias", "gravity", "M", "xpos", "xmat",
-                               "qacc_fext")}
+                               "qacc_fext", "qacc")}
     for s in range(k):
         q, qd, qdd, f_ext = (states[key][s] for key in ("q", "qd", "qdd", "f_ext"))
         d.qpos[:], d.qvel[:], d.qacc[:] = q, qd, qdd
@@ -226,6 +232,10 @@ def _mujoco_reference(mj, model, states):
         d.xfrc_applied[:] = xfrc
         mujoco.mj_forward(mj, d)
         ref["qacc_fext"].append(d.qacc.copy())
+        # Forward dynamics: random joint torques and the wrenches -> MuJoCo's qacc.
+        d.qfrc_applied[:] = states["tau"][s]
+        mujoco.mj_forward(mj, d)
+        ref["qacc"].append(d.qacc.copy())
         d.qfrc_applied[:] = 0
         d.xfrc_applied[:] = 0
         d.qvel[:] = 0
@@ -234,9 +244,11 @@ def _mujoco_reference(mj, model, states):
     return {key: np.array(v) for key, v in ref.items()}
 
 
-def _bundle(model, q, qd, qdd, f_ext):
+def _bundle(model, q, qd, qdd, f_ext, tau):
     """What every model is compared on, for one state: inverse dynamics without wrenches, with
-    wrenches and at (q, 0, 0) (one trace, vmapped over the three), mass matrix, body poses."""
+    wrenches and at (q, 0, 0) (one trace, vmapped over the three), mass matrix, dtau/dqdd by
+    forward-mode autodiff (not symmetrized), forward dynamics of the torques ``tau`` with the
+    wrenches, body poses."""
     z, zf = jnp.zeros_like(q), jnp.zeros_like(f_ext)
     taus = jax.vmap(lambda a, b, f: lie_opt.inverse_dynamics(model, q, a, b, f))(
         jnp.stack([qd, qd, z]), jnp.stack([qdd, qdd, z]), jnp.stack([zf, f_ext, zf])
@@ -246,11 +258,13 @@ def _bundle(model, q, qd, qdd, f_ext):
         tau_fext=taus[1],
         tau_q00=taus[2],
         M=lie_opt.mass_matrix(model, q),
+        dtau_dqdd=jax.jacfwd(lambda a: lie_opt.inverse_dynamics(model, q, qd, a))(qdd),
+        qdd_fd=lie_opt.forward_dynamics(model, q, qd, tau, f_ext),
         poses=lie_opt.body_poses(model, q),
     )
 
 
-def _identities(model, q, qd, qdd, f_ext):
+def _identities(model, q, qd, qdd, f_ext, tau):
     """The remaining public functions, for one state (compared on a few models)."""
     tau_fext = lie_opt.inverse_dynamics(model, q, qd, qdd, f_ext)
     return dict(
@@ -264,9 +278,10 @@ def _identities(model, q, qd, qdd, f_ext):
 def _batched(fn, model, s, mode, compiler_options=None):
     walked = model.replace(tree_walk=mode)
     jitted = jax.jit(
-        jax.vmap(lambda q, qd, qdd, f: fn(walked, q, qd, qdd, f)), compiler_options=compiler_options
+        jax.vmap(lambda q, qd, qdd, f, tau: fn(walked, q, qd, qdd, f, tau)),
+        compiler_options=compiler_options,
     )
-    out = jax.block_until_ready(jitted(s["q"], s["qd"], s["qdd"], s["f_ext"]))
+    out = jax.block_until_ready(jitted(s["q"], s["qd"], s["qdd"], s["f_ext"], s["tau"]))
     return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -301,13 +316,6 @@ def test_models_are_what_the_cases_claim():
     assert panda.n == 9 and np.all(np.isfinite(np.asarray(panda.joint_range)))
 
 
-def test_load_mjcf_path_equals_from_mujoco():
-    path = MODELS_DIR / "two_link.xml"
-    a = lie_opt.load_mjcf(path)
-    b = lie_opt.from_mujoco(mujoco.MjModel.from_xml_path(str(path)))
-    for field in ("screws", "home", "inertias", "gravity"):
-        assert_close(getattr(a, field), getattr(b, field), "lie_identity", field)
-
 
 # --------------------------------------------------------------------------------------------
 # against MuJoCo
@@ -336,12 +344,27 @@ def test_external_wrenches_match_mujoco(name):
 
 @pytest.mark.parametrize("name", ALL)
 def test_mass_matrix_matches_mj_fullM(name):
+    """M = mj_fullM; M = dtau/dqdd by forward-mode autodiff of inverse_dynamics, which is NOT
+    symmetrized (mass_matrix is): its symmetry is a property of the recursion; M is positive
+    definite."""
     _, _, _, ref = case(name)
     got = lie_results(name)
     for s in range(NUM_STATES):
         assert_close(got["M"][s], ref["M"][s], "mass_matrix_vs_mujoco", f"{name} state {s}")
-        assert_close(got["M"][s], got["M"][s].T, "lie_identity", "M symmetric")
+        J = got["dtau_dqdd"][s]
+        assert_close(got["M"][s], J, "analytic_vs_autodiff", f"{name} M = jacfwd dtau/dqdd, {s}")
+        assert_close(J, J.T, "derivative_symmetry", f"{name} unsymmetrized dtau/dqdd symmetric")
     assert np.all(np.linalg.eigvalsh(got["M"])[:, 0] > 0)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_forward_dynamics_matches_mj_forward(name):
+    """forward_dynamics(q, qd, tau, f_ext) = MuJoCo's qacc from mj_forward with qfrc_applied =
+    tau and the wrenches as xfrc_applied (random torques, not ones made by inverse_dynamics)."""
+    _, _, _, ref = case(name)
+    got = lie_results(name)
+    for s in range(NUM_STATES):
+        assert_close(got["qdd_fd"][s], ref["qacc"][s], "fd_vs_mj_forward", f"{name} state {s}")
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -471,7 +494,7 @@ def test_scan_walk_matches_loop_walk(name):
     bundle = lie_results(name)
     other = "loop" if model.n > SCAN_ABOVE else "scan"
 
-    def fn(model, q, qd, qdd, f):
+    def fn(model, q, qd, qdd, f, _):
         return dict(tau=lie_opt.inverse_dynamics(model, q, qd, qdd, f),
                     poses=lie_opt.body_poses(model, q))
 
@@ -479,3 +502,146 @@ def test_scan_walk_matches_loop_walk(name):
     assert_close(got["tau"], bundle["tau_fext"], "lie_identity", f"{name} {other} vs other walk")
     assert_close(got["tau"], ref["tau_fext"], "id_vs_mujoco", f"{name} {other} walk vs MuJoCo")
     assert_close(got["poses"], bundle["poses"], "lie_identity", f"{name} {other} walk poses")
+
+
+# --------------------------------------------------------------------------------------------
+# physical invariants along motions
+
+
+def _com_and_mass(model):
+    G = np.asarray(model.inertias)
+    m = G[:, 3, 3]
+    r = np.stack([lie.vee(G[i, :3, 3:] / m[i]) if m[i] > 0 else np.zeros(3) for i in range(model.n)])
+    return jnp.asarray(r), jnp.asarray(m)
+
+
+def _energy(model, q, qd, r, m):
+    """Kinetic plus potential energy (potential -sum m_i g . p_com,i); r, m: the links' centres
+    of mass (link frames) and masses."""
+    T = lie_opt.link_poses(model, q)
+    p_com = jnp.einsum("nij,nj->ni", T[:, :3, :3], r) + T[:, :3, 3]
+    M = lie_opt.mass_matrix(model, q)
+    return 0.5 * qd @ M @ qd - jnp.sum(m * (p_com @ model.gravity))
+
+
+@jax.jit
+def _work_and_energy_change(p, theta, ends_basis, r, m):
+    """Work integral qd . tau over the motion (Gauss-Legendre), the energy change between its
+    ends (``ends_basis``: the spline basis at s = 0 and 1; r, m as for _energy), and the states
+    and torques at the quadrature nodes."""
+    model = p.dynamics.model
+    q, qd, qdd = p.trajectory(theta)
+    tau = jax.vmap(lambda *x: lie_opt.inverse_dynamics(model, *x))(q, qd, qdd)
+    work = jnp.sum(p.spline.weights * jnp.einsum("kn,kn->k", qd, tau)) * p.duration
+    ends = lie_opt.spline.evaluate(p.spline, p.control_points(theta), p.duration, ends_basis)
+    dE = _energy(model, ends[0][1], ends[1][1], r, m) - _energy(model, ends[0][0], ends[1][0], r, m)
+    return work, dE, q, qd, qdd, tau
+
+
+# 8 fixed examples: chains of 2 to 5 joints (hinges and slides), two seeds each.
+ENERGY_CASES = [(seed, n) for n in (2, 3, 4, 5) for seed in (17 * n, 101 + n)]
+
+
+@pytest.mark.parametrize("seed,n", ENERGY_CASES)
+def test_energy_balance_along_a_spline_motion(seed, n):
+    """E(T) - E(0) = integral qd . tau dt (no damping), to quadrature accuracy. The gyroscopic
+    and Coriolis terms do no work, so the balance cannot see them: the torques along the motion
+    are also compared with mj_inverse at every quadrature node."""
+    xml = random_chain_xml(n, seed=seed)
+    model = lie_opt.load_mjcf(xml)
+    rng = np.random.default_rng(seed)
+    p = lie_opt.MinEffortProblem(model, rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), 1.0,
+                                 nodes_per_span=8)
+    theta = p.initial_guess() + 0.2 * rng.normal(size=p.num_params)
+    ends = jnp.asarray(lie_opt.spline.basis_at(p.spline, np.array([0.0, 1.0])))
+    out = _work_and_energy_change(p, theta, ends, *_com_and_mass(model))
+    work, dE, q, qd, qdd, tau = (np.asarray(a) for a in out)
+    assert_close(work, dE, "energy_balance", "work vs energy change")
+    mj = mujoco.MjModel.from_xml_string(xml)
+    mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    d = mujoco.MjData(mj)
+    assert np.max(np.abs(qd)) > 0.5, "the motion must be fast enough for velocity terms to matter"
+    for k in range(len(q)):
+        d.qpos[:], d.qvel[:], d.qacc[:] = q[k], qd[k], qdd[k]
+        mujoco.mj_inverse(mj, d)
+        assert_close(tau[k], d.qfrc_inverse, "id_vs_mujoco", f"seed {seed}, node {k}")
+
+
+# One compile per example is faster than op-by-op dispatch of the recursions.
+_jit_inverse_dynamics = jax.jit(lie_opt.inverse_dynamics)
+_jit_forward_dynamics = jax.jit(lie_opt.forward_dynamics)
+
+
+@given(st.integers(0, 1000), st.integers(1, 8))
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_forward_dynamics_inverts_inverse_dynamics(seed, n):
+    model = lie_opt.load_mjcf(random_chain_xml(n, seed=seed))
+    rng = np.random.default_rng(seed)
+    q, qd, qdd = rng.normal(size=(3, n))
+    tau = _jit_inverse_dynamics(model, q, qd, qdd)
+    assert_close(_jit_forward_dynamics(model, q, qd, tau), qdd, "forward_inverse_roundtrip",
+                 "qdd")
+
+
+# --------------------------------------------------------------------------------------------
+# bad input: shapes and dtypes at every entry point, at trace time
+
+
+ENTRY_POINTS = {
+    "inverse_dynamics": (lambda m, q, qd, qdd, f: lie_opt.inverse_dynamics(m, q, qd, qdd, f)),
+    "forward_dynamics": (lambda m, q, qd, qdd, f: lie_opt.forward_dynamics(m, q, qd, qdd, f)),
+}
+
+
+@pytest.mark.parametrize("fn", list(ENTRY_POINTS))
+@pytest.mark.parametrize(
+    "arg,bad",
+    [
+        ("q", np.zeros(3)),
+        ("q", np.zeros((1, 2))),
+        ("q", np.float64(0.0)),
+        ("qd", np.zeros(1)),
+        ("qdd", np.zeros((2, 2))),
+        ("f_ext", np.zeros((2, 3))),
+        ("f_ext", np.zeros(12)),
+    ],
+)
+@pytest.mark.parametrize("jit", [False, True])
+def test_wrong_shape_names_the_argument(two_link, fn, arg, bad, jit):
+    model = two_link
+    args = dict(q=np.zeros(2), qd=np.zeros(2), qdd=np.zeros(2), f_ext=np.zeros((2, 6)))
+    args[arg] = bad
+    name = "tau" if (fn == "forward_dynamics" and arg == "qdd") else arg
+    f = ENTRY_POINTS[fn]
+    if jit:
+        f = jax.jit(f)
+    with pytest.raises(ValueError, match=rf"^{name}: expected shape"):
+        f(model, args["q"], args["qd"], args["qdd"], args["f_ext"])
+
+
+@pytest.mark.parametrize(
+    "call,arg",
+    [
+        (lambda m, x: lie_opt.inverse_dynamics(m, x, np.zeros(2), np.zeros(2)), "q"),
+        (lambda m, x: lie_opt.inverse_dynamics(m, np.zeros(2), x, np.zeros(2)), "qd"),
+        (lambda m, x: lie_opt.inverse_dynamics(m, np.zeros(2), np.zeros(2), x), "qdd"),
+        (lambda m, x: lie_opt.forward_dynamics(m, np.zeros(2), np.zeros(2), x), "tau"),
+        (lambda m, x: lie_opt.gravity_torques(m, x), "q"),
+        (lambda m, x: lie_opt.bias_torques(m, np.zeros(2), x), "qd"),
+        (lambda m, x: lie_opt.mass_matrix(m, x), "q"),
+        (lambda m, x: lie_opt.link_poses(m, x), "q"),
+        (lambda m, x: lie_opt.body_poses(m, x), "q"),
+    ],
+)
+def test_integer_dtype_and_shape_are_checked_at_every_entry_point(two_link, call, arg):
+    model = two_link
+    with pytest.raises(ValueError, match=rf"^{arg}: expected a floating dtype, got int"):
+        call(model, np.zeros(2, dtype=np.int64))
+    with pytest.raises(ValueError, match=rf"^{arg}: expected shape \(2,\)"):
+        jax.jit(lambda x: call(model, x))(jnp.zeros(3))
+
+
+def test_link_poses_rejects_a_broadcastable_q(two_link):
+    """Regression: q of shape (1,) used to broadcast silently against the (n, 6) screws."""
+    with pytest.raises(ValueError, match=r"^q: expected shape \(2,\) for this model, got \(1,\)"):
+        lie_opt.link_poses(two_link, np.zeros(1))

@@ -1,31 +1,30 @@
-"""Tests for lie_opt.lie: SE(3) against scipy's matrix exponential and logarithm, the group and
-algebra identities, the generalized inertia, and finite gradients at the singular points."""
+"""Tests for lie_opt.lie (lie.py): SE(3) against scipy's matrix exponential and logarithm, the
+group and algebra identities, the generalized inertia, exp/log round trips and finite gradients
+at and near the singular points (rotation angles 0 and pi)."""
 
 from types import SimpleNamespace
 
 import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy.spatial.transform import Rotation
 
-jax.config.update("jax_enable_x64", True)
+from lie_opt._src import lie as _lie
 
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import scipy.linalg  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
-
-from lie_opt._src import lie as _lie  # noqa: E402
-
-from tolerances import assert_close  # noqa: E402
+from tolerances import assert_close
 
 # Every primitive jitted once per input shape: op-by-op dispatch of the un-jitted functions (and
 # of their jacobians) costs seconds in total, a compile a fraction of that.
-lie = SimpleNamespace(
-    _SMALL=_lie._SMALL,
-    **{name: jax.jit(getattr(_lie, name)) for name in _lie.__all__},
-)
+lie = SimpleNamespace(**{name: jax.jit(getattr(_lie, name)) for name in _lie.__all__})
+
+# |w| below which lie.py switches to Taylor series (docs/spatial_algebra.md); lie.py keeps it in
+# a private constant, so the tests restate it.
+TAYLOR_SWITCH = 1e-3
 
 # Rotation angles that exercise every branch: exactly zero, deep inside the Taylor region, on
-# both sides of its threshold lie._SMALL, moderate, and close to pi (log's second regime).
+# both sides of its threshold TAYLOR_SWITCH, moderate, and close to pi (log's second regime).
 ANGLES = [0.0, 1e-12, 1e-8, 1e-5, 0.999e-3, 1.001e-3, 0.1, 1.0, 2.0, 3.0,
           np.pi - 1e-2, np.pi - 1.001e-3, np.pi - 0.999e-3, np.pi - 1e-5, np.pi - 1e-7]
 
@@ -359,8 +358,8 @@ def test_exp_jacobian_continuous_across_taylor_threshold():
     rng = np.random.default_rng(42)
     u, v = _unit(rng), rng.normal(size=3)
     # A few ulps either side, so that the true function changes by ~1e-19 only.
-    lo, hi = (np.concatenate([lie._SMALL * f * u, v]) for f in (1 - 1e-14, 1 + 1e-14))
-    assert (np.sum(lo[:3] ** 2) < lie._SMALL**2) != (np.sum(hi[:3] ** 2) < lie._SMALL**2)
+    lo, hi = (np.concatenate([TAYLOR_SWITCH * f * u, v]) for f in (1 - 1e-14, 1 + 1e-14))
+    assert (np.sum(lo[:3] ** 2) < TAYLOR_SWITCH**2) != (np.sum(hi[:3] ** 2) < TAYLOR_SWITCH**2)
     assert_close(lie.exp(lo), lie.exp(hi), "lie_identity", "exp across threshold")
     assert_close(_dexp_fwd(lo), _dexp_fwd(hi), "lie_taylor_switch", "jacobian across threshold")
 
@@ -397,3 +396,18 @@ def test_log_gradient_matches_finite_differences(angle):
     assert_close(J, fd, "finite_difference", f"dlog at {angle}")
     for jac in (_dlog_exp_fwd, _dlog_exp_rev):
         assert_close(jac(V), np.eye(6), "finite_difference", f"d log(exp V)/dV at {angle}")
+
+
+# --------------------------------------------------------------------------------------------
+# round trips near the singular points
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-7, 1e-4, np.pi - 1e-7, np.pi - 1e-4])
+def test_exp_log_roundtrip_and_finite_gradients(angle):
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    V = jnp.concatenate([angle * axis, jnp.array([0.2, -0.1, 0.4])])
+    T = lie.exp(V)
+    assert_close(lie.exp(lie.log(T)), T, "lie_identity", f"exp(log T) at angle {angle}")
+    J_exp = jax.jacfwd(lie.exp)(V)
+    J_log = jax.jacfwd(lie.log)(T)
+    assert np.all(np.isfinite(J_exp)) and np.all(np.isfinite(J_log))

@@ -2,7 +2,8 @@
 the backtracking line search as functions; Newton, BFGS and steepest descent on the paper's
 two-link lift (convergence rates, monotone decrease, statuses, errors); results and their
 sampled torques against scipy's B-splines and MuJoCo; batches against solo solves, sharding
-over simulated devices, and a solve compiled with XLA's default optimisation level."""
+over simulated devices, a solve compiled with XLA's default optimisation level; derivatives of
+solves (implicit differentiation) against finite differences of re-solves; multistart."""
 
 import json
 import os
@@ -20,6 +21,7 @@ from hypothesis import given, settings
 from scipy.interpolate import BSpline
 
 import lie_opt
+from lie_opt.models.generators import four_bar_xml
 from lie_opt._src.solvers import backtrack, bfgs_update, modified_newton_direction
 from lie_opt.optimize import SolveError, Status
 from tolerances import TOL, assert_close
@@ -101,8 +103,6 @@ def test_bfgs_update_satisfies_the_secant_condition_and_scales_the_first_step():
     np.testing.assert_array_equal(skipped, Hinv)
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: a first BFGS pair without curvature "
-                   "(s.y < 0) returns (s.y / y.y) I, a negative definite inverse Hessian")
 def test_bfgs_update_keeps_the_inverse_hessian_positive_definite():
     s, y = jnp.array([1.0, 0.0]), jnp.array([-1.0, 0.5])  # s.y = -1: no curvature
     for first in (True, False):
@@ -393,3 +393,139 @@ def test_solve_with_default_xla_optimization(newton_solution):
     assert got["iterations"] == int(newton_solution.iterations)
     assert got["cost"] == pytest.approx(float(newton_solution.cost), rel=1e-12)
     assert_close(got["params"], newton_solution.params, "xla_opt_level", "default vs level 0")
+
+
+# ------------------------------------------------------------------ derivatives of solves
+# Implicit differentiation at the optimum against central differences of re-solves.
+FD_H = 1e-5  # central differences of re-solves
+
+
+def _central(f, x):
+    x = np.asarray(x, dtype=float)
+    return np.stack([(f(x + FD_H * e) - f(x - FD_H * e)) / (2 * FD_H) for e in np.eye(x.size)], -1)
+
+
+def test_grad_of_the_optimal_effort_matches_finite_differences_of_re_solves(two_link, lift):
+    """p = (goal (2,), duration, mass scale of link 2, length of link 1): grad J*(p)."""
+    model, problem = two_link, lift
+
+    def optimal_effort(p):
+        m = model.replace(inertias=model.inertias.at[1].multiply(p[3]),
+                          home=model.home.at[1, 0, 3].set(p[4]))
+        pr = problem.with_model(m).with_boundary(goal=p[:2], duration=p[2])
+        return lie_opt.solve(pr, "newton", gtol=1e-12, atol=1e-9, throw=False).cost
+
+    p0 = np.array([PI / 2, 0.0, 1.0, 1.0, float(model.home[1, 0, 3])])
+    grad = np.asarray(jax.jit(jax.grad(optimal_effort))(p0))
+    fd = _central(jax.jit(optimal_effort), p0)
+    assert_close(grad, fd, "implicit_vs_resolve_fd", "grad of the optimal effort")
+    assert np.all(np.abs(grad) > 1.0)  # every parameter matters here: not a vacuous match
+
+
+def test_jacobian_and_jvp_of_the_optimal_parameters(lift):
+    problem = lift
+    params = jax.jit(lambda goal: lie_opt.solve(problem.with_boundary(goal=goal), gtol=1e-12,
+                                                atol=1e-9, throw=False).params)
+    g0 = np.array([PI / 2, 0.0])
+    jac = np.asarray(jax.jit(jax.jacobian(params))(g0))
+    fd = _central(params, g0)
+    assert_close(jac, fd, "implicit_params_vs_resolve_fd", "d theta* / d goal")
+    u = np.array([0.3, -0.7])
+    _, tangent = jax.jvp(params, (g0,), (u,))
+    assert_close(tangent, jac @ u, "analytic_vs_autodiff", "jvp = jacobian . u")
+
+
+def test_grad_through_a_closed_chain_solve():
+    """A four-bar (crank actuated): the optimal effort's derivative in the goal and in the
+    coupler's length (a home frame the loop closure depends on, through the dependent solve's
+    implicit-function rule)."""
+    model = lie_opt.load_mjcf(four_bar_xml())
+    problem = lie_opt.MinEffortProblem(model, [0.0], [0.6], 1.0, 7)
+    link = 1  # the coupler's frame on the crank: the crank's length
+    axis = int(np.argmax(np.abs(np.asarray(model.home[link, :3, 3]))))
+
+    def optimal_effort(p):
+        m = model.replace(home=model.home.at[link, axis, 3].set(p[1]))
+        pr = problem.with_model(m).with_boundary(goal=p[:1])
+        return lie_opt.solve(pr, gtol=1e-12, atol=1e-10, throw=False).cost
+
+    p0 = np.array([0.6, float(model.home[link, axis, 3])])
+    grad = np.asarray(jax.jit(jax.grad(optimal_effort))(p0))
+    fd = _central(jax.jit(optimal_effort), p0)
+    assert_close(grad, fd, "implicit_vs_resolve_fd", "closed chain: goal and crank length")
+
+
+def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift):
+    """Gradients of a batch's optimal efforts are the members' solo gradients; a member that
+    failed (a NaN start: NON_FINITE) gets NaN and leaves the others finite."""
+    problem = lift
+    rng = np.random.default_rng(4)
+    starts = rng.uniform(-1, 1, (3, 2))
+    starts[2, 0] = np.nan
+    goals = rng.uniform(-1, 1, (3, 2))
+    kw = dict(gtol=1e-12, atol=1e-9)
+    batch = jax.jit(lambda g: lie_opt.solve_batch(problem, starts, g, **kw))
+    assert [int(s) for s in batch(goals).status] == [0, 0, int(lie_opt.Status.NON_FINITE)]
+    grad = np.asarray(jax.jit(jax.grad(lambda g: jnp.sum(jnp.where(
+        jnp.arange(3) < 2, batch(g).cost, 0.0))))(goals))
+    solo = jax.jit(jax.grad(lambda s, g: lie_opt.solve(
+        problem.with_boundary(start=s, goal=g), throw=False, **kw).cost, argnums=1))
+    for i in range(2):
+        assert_close(grad[i], solo(starts[i], goals[i]), "batch_vs_solo", f"member {i}")
+    per_member = jax.jit(jax.jacobian(lambda g: batch(g).cost))(goals)  # (3, 3, 2)
+    assert np.all(np.isnan(np.asarray(per_member)[2, 2]))
+    assert np.all(np.isfinite(np.asarray(per_member)[:2, :2]))
+
+
+def test_grad_with_respect_to_the_whole_problem_and_a_traced_model(two_link):
+    """jax.grad of the optimal effort with respect to the problem pytree itself (here: its
+    weight W) matches re-solves; a tree problem can be built from a traced model; a closed
+    chain asks for with_model instead."""
+    model = two_link
+    problem = lie_opt.MinEffortProblem(model, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0, 9, weight=[1.0, 2.0])
+    effort = jax.jit(lambda p: lie_opt.solve(p, gtol=1e-12, atol=1e-9, throw=False).cost)
+    g = jax.jit(jax.grad(effort))(problem)
+    assert isinstance(g, lie_opt.MinEffortProblem)
+    w22 = lambda w: effort(problem.with_weight(np.diag([1.0, w])))
+    fd = (w22(2.0 + FD_H) - w22(2.0 - FD_H)) / (2 * FD_H)
+    assert_close(g.weight[1, 1], fd, "implicit_vs_resolve_fd", "d J* / d W_22")
+
+    def built_inside(s):
+        m = model.replace(inertias=model.inertias * s)
+        p = lie_opt.MinEffortProblem(m, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0, 9)
+        return lie_opt.solve(p, gtol=1e-12, atol=1e-9, throw=False).cost
+
+    fd = (built_inside(1.0 + FD_H) - built_inside(1.0 - FD_H)) / (2 * FD_H)
+    assert_close(jax.grad(built_inside)(1.0), fd, "implicit_vs_resolve_fd", "traced model")
+    closed = lie_opt.load_mjcf(four_bar_xml())
+    with pytest.raises(ValueError, match="with_model"):
+        jax.grad(lambda s: lie_opt.MinEffortProblem(
+            closed.replace(home=closed.home * s), [0.0], [0.6], 1.0, 7).cost(jnp.zeros(1)))(1.0)
+
+
+# ------------------------------------------------------------------ many seeds
+def test_multistart_finds_the_lower_branch_of_the_lift(lift):
+    best, members = lie_opt.solve_multistart(lift, num_starts=8, seed=0)
+    single = lie_opt.solve(lift)
+    assert members.cost.shape == (8,)
+    assert_close(members.params[0], single.params, "batch_vs_solo", "member 0 = the plain solve")
+    converged = np.asarray(members.converged)
+    costs = np.asarray(members.cost)
+    assert float(best.cost) == costs[converged].min() and bool(best.converged)
+    # The straight-line guess leads to one branch (352.946); another has lower effort.
+    assert float(best.cost) < float(single.cost) - 10.0
+    again, _ = lie_opt.solve_multistart(lift, num_starts=8, seed=0)
+    assert np.array_equal(np.asarray(again.params), np.asarray(best.params))
+
+
+def test_multistart_guesses_are_seeded_and_scaled(lift):
+    g0 = lie_opt.optimize.multistart_guesses(lift, 5, seed=3, spread=0.1)
+    g1 = lie_opt.optimize.multistart_guesses(lift, 5, seed=3, spread=0.1)
+    g2 = lie_opt.optimize.multistart_guesses(lift, 5, seed=4, spread=0.1)
+    assert np.array_equal(g0, g1) and not np.array_equal(g0, g2)
+    assert np.array_equal(g0[0], np.asarray(lift.initial_guess()))
+    # No joint range on the lift: the scale is max(|goal - start|, 1) = pi for joint 1.
+    dev = (g0[1:] - g0[0]).reshape(4, -1, 2)
+    assert 0.05 * PI < np.std(dev[..., 0]) < 0.2 * PI and np.std(dev[..., 1]) < 0.2
+    with pytest.raises(ValueError, match="num_starts"):
+        lie_opt.solve_multistart(lift, num_starts=0)

@@ -1,29 +1,19 @@
-"""Tests for lie_opt.spline: scipy.interpolate.BSpline as the oracle, identities as checks."""
+"""Tests for lie_opt.spline (spline.py): the B-spline basis and its derivatives against
+scipy.interpolate.BSpline, partition of unity, Gauss-Legendre quadrature, boundary conditions,
+evaluation in physical time and its derivatives in the duration, the straight-line initial
+guess, pytree and jit behaviour, and bad input."""
 
 import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.interpolate import BSpline
 
-jax.config.update("jax_enable_x64", True)
+from lie_opt import spline as sp
+import tolerances
 
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from scipy.interpolate import BSpline  # noqa: E402
-
-from lie_opt import spline as sp  # noqa: E402
-
-# Tolerances, each with its reason.
-TOL = {
-    # Basis vs scipy: both are Cox-de Boor in float64; relative to the largest entry of each
-    # derivative order (d2/ds2 entries grow like d^2 (K - d)^2).
-    "basis": 1e-12,
-    # Quadrature of exact polynomials: a sum of N positive terms, O(N eps).
-    "quadrature": 1e-13,
-    # Boundary conditions: a 3x3 triangular solve and its product back; relative to
-    # sum_j |D^r B_j| |c_j| / T^r, the size of the terms that cancel in D^r q at the end.
-    "boundary": 1e-12,
-    # Central finite difference with h = 1e-5: truncation O(h^2), round-off O(eps / h).
-    "fd": 1e-7,
-}
+# This file's tolerances, from tests/tolerances.py (the reasons are there).
+TOL = {key: tolerances.TOL["spline_" + key] for key in ("basis", "quadrature", "boundary", "fd")}
 
 CASES = [(3, 6), (3, 9), (3, 14), (4, 7), (4, 12), (5, 6), (5, 10)]  # (degree, K)
 

@@ -96,6 +96,13 @@ TOL = {
     # suite's): results differ by rounding (~1e-14 per sample), the optimum by ~cond(H) times
     # that, as for "optimum_analytic_vs_autodiff".
     "xla_opt_level": 1e-9,
+    # Implicit derivatives of a solve against central differences (h = 1e-5) of re-solves at
+    # gtol 1e-12: truncation O(h^2) of the third derivative, ~1e-8 relative, and the
+    # re-solves' residual gradients (~1e-9 absolute) divided by h; measured 1e-10 to 1e-9.
+    "implicit_vs_resolve_fd": 1e-6,
+    # The same for d theta*/dp: theta* moves by |g| / lambda_min of the Hessian per re-solve;
+    # measured 4e-9 relative.
+    "implicit_params_vs_resolve_fd": 1e-5,
 }
 
 

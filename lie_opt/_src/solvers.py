@@ -210,10 +210,10 @@ def modified_newton_direction(H: Array, g: Array, eps: float) -> Array:
 
 def bfgs_update(Hinv: Array, s: Array, y: Array, first: Array) -> Array:
     """The BFGS inverse-Hessian update (Hinv_new y = s, the secant condition); the first update
-    starts from (s.y / y.y) I; skipped unless s.y > 0 (curvature condition)."""
+    starts from (s.y / y.y) I when s.y > 0; skipped unless s.y > 0 (curvature condition)."""
     eye = jnp.eye(s.shape[0], dtype=s.dtype)
     sy = s @ y
-    H0 = jnp.where(first, (sy / jnp.maximum(y @ y, 1e-300)) * eye, Hinv)
+    H0 = jnp.where(first & (sy > 0), (sy / jnp.maximum(y @ y, 1e-300)) * eye, Hinv)
     rho = 1.0 / jnp.where(sy > 1e-12 * jnp.linalg.norm(s) * jnp.linalg.norm(y), sy, jnp.inf)
     V = eye - rho * jnp.outer(s, y)
     return jnp.where(rho > 0, V @ H0 @ V.T + rho * jnp.outer(s, s), H0)

@@ -1,31 +1,24 @@
-"""Bad input to the foundation (model building, loading, dynamics entry points): each raises a
-ValueError (FileNotFoundError for a missing file) whose message names the argument, field and
-index, or MJCF element at fault, at build or trace time."""
+"""Tests for lie_opt's models and their loading (model.py, mjcf.py): Model.build and
+load_mjcf / from_mujoco / load_urdf, the same model from a path and from a compiled MjModel, and
+bad input, which raises a ValueError (FileNotFoundError for a missing file) naming the
+argument, field and index, or MJCF element at fault."""
 
-import jax
+import glob
+import os
+import re
+import site
+import sys
+from pathlib import Path
 
-jax.config.update("jax_enable_x64", True)
+import mujoco
+import numpy as np
+import pytest
 
-import glob  # noqa: E402
-import os  # noqa: E402
-import re  # noqa: E402
-import site  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-import lie_opt  # noqa: E402
-from lie_opt import Model  # noqa: E402
+import lie_opt
+from lie_opt import Model
+from tolerances import assert_close
 
 TWO_LINK = Path(lie_opt.__file__).parent / "models" / "two_link.xml"
-
-
-@pytest.fixture(scope="module")
-def model():
-    return lie_opt.load_mjcf(TWO_LINK)
 
 
 def _good_arrays(n=2):
@@ -51,65 +44,15 @@ def _build(**changes):
 
 
 # --------------------------------------------------------------------------------------------
-# dynamics entry points: shapes and dtypes, at trace time
+# loading
 
 
-ENTRY_POINTS = {
-    "inverse_dynamics": (lambda m, q, qd, qdd, f: lie_opt.inverse_dynamics(m, q, qd, qdd, f)),
-    "forward_dynamics": (lambda m, q, qd, qdd, f: lie_opt.forward_dynamics(m, q, qd, qdd, f)),
-}
-
-
-@pytest.mark.parametrize("fn", list(ENTRY_POINTS))
-@pytest.mark.parametrize(
-    "arg,bad",
-    [
-        ("q", np.zeros(3)),
-        ("q", np.zeros((1, 2))),
-        ("q", np.float64(0.0)),
-        ("qd", np.zeros(1)),
-        ("qdd", np.zeros((2, 2))),
-        ("f_ext", np.zeros((2, 3))),
-        ("f_ext", np.zeros(12)),
-    ],
-)
-@pytest.mark.parametrize("jit", [False, True])
-def test_wrong_shape_names_the_argument(model, fn, arg, bad, jit):
-    args = dict(q=np.zeros(2), qd=np.zeros(2), qdd=np.zeros(2), f_ext=np.zeros((2, 6)))
-    args[arg] = bad
-    name = "tau" if (fn == "forward_dynamics" and arg == "qdd") else arg
-    f = ENTRY_POINTS[fn]
-    if jit:
-        f = jax.jit(f)
-    with pytest.raises(ValueError, match=rf"^{name}: expected shape"):
-        f(model, args["q"], args["qd"], args["qdd"], args["f_ext"])
-
-
-@pytest.mark.parametrize(
-    "call,arg",
-    [
-        (lambda m, x: lie_opt.inverse_dynamics(m, x, np.zeros(2), np.zeros(2)), "q"),
-        (lambda m, x: lie_opt.inverse_dynamics(m, np.zeros(2), x, np.zeros(2)), "qd"),
-        (lambda m, x: lie_opt.inverse_dynamics(m, np.zeros(2), np.zeros(2), x), "qdd"),
-        (lambda m, x: lie_opt.forward_dynamics(m, np.zeros(2), np.zeros(2), x), "tau"),
-        (lambda m, x: lie_opt.gravity_torques(m, x), "q"),
-        (lambda m, x: lie_opt.bias_torques(m, np.zeros(2), x), "qd"),
-        (lambda m, x: lie_opt.mass_matrix(m, x), "q"),
-        (lambda m, x: lie_opt.link_poses(m, x), "q"),
-        (lambda m, x: lie_opt.body_poses(m, x), "q"),
-    ],
-)
-def test_integer_dtype_and_shape_are_checked_at_every_entry_point(model, call, arg):
-    with pytest.raises(ValueError, match=rf"^{arg}: expected a floating dtype, got int"):
-        call(model, np.zeros(2, dtype=np.int64))
-    with pytest.raises(ValueError, match=rf"^{arg}: expected shape \(2,\)"):
-        jax.jit(lambda x: call(model, x))(jnp.zeros(3))
-
-
-def test_link_poses_rejects_a_broadcastable_q(model):
-    """Regression: q of shape (1,) used to broadcast silently against the (n, 6) screws."""
-    with pytest.raises(ValueError, match=r"^q: expected shape \(2,\) for this model, got \(1,\)"):
-        lie_opt.link_poses(model, np.zeros(1))
+def test_load_mjcf_path_equals_from_mujoco():
+    path = TWO_LINK
+    a = lie_opt.load_mjcf(path)
+    b = lie_opt.from_mujoco(mujoco.MjModel.from_xml_path(str(path)))
+    for field in ("screws", "home", "inertias", "gravity"):
+        assert_close(getattr(a, field), getattr(b, field), "lie_identity", field)
 
 
 # --------------------------------------------------------------------------------------------
@@ -403,8 +346,8 @@ def test_example_robot_data_panda_loads_with_mimic_fingers_dropped():
     hits = [p for r in roots for p in glob.glob(os.path.join(
         r, "**", "example-robot-data", "robots", "panda_description", "urdf", "panda.urdf"),
         recursive=True)]
-    if not hits:
-        pytest.skip("example-robot-data is not installed")
+    if not hits:  # in the dev extra: a missing install fails, it does not skip
+        pytest.fail("example-robot-data is not installed (pip install -e '.[dev]')")
     with pytest.warns(UserWarning, match="panda_finger_joint2"):
         model = lie_opt.load_urdf(hits[0])
     assert model.n == 9

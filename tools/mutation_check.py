@@ -1,0 +1,272 @@
+"""Plant known bugs in a copy of the repository and check that the tests catch them.
+
+For each mutation (file, old text, new text, tests) below: copy the repository (without .venv,
+.git and caches) to a temporary directory, replace ``old`` by ``new`` in ``file`` (the text must
+occur exactly once), check that ``import lie_opt`` in that copy resolves to the copy's mutated
+module, and run ``python -m pytest -x -q`` on the listed test files (or node ids) there, with
+PYTHONPATH pointing at the copy. pytest failing is "caught" (with the first failing test, which
+is then re-run on an unmutated copy to confirm that it passes there); pytest passing is
+"survived". Mutations run one after the other.
+
+    python tools/mutation_check.py               # every mutation
+    python tools/mutation_check.py --list        # names only
+    python tools/mutation_check.py --only newton_floor bfgs_secant
+
+Exit status 0 when every mutation was caught, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+REPO = Path(__file__).resolve().parents[1]
+IGNORE = shutil.ignore_patterns(".venv", ".git", "__pycache__", ".pytest_cache", ".hypothesis",
+                                "*.egg-info", "results", ".snap", "*.pyc")
+
+
+class Mutation(NamedTuple):
+    file: str  # relative to the repository root
+    old: str  # text to replace; must occur exactly once
+    new: str
+    tests: tuple[str, ...]  # test files or node ids, relative to the repository root
+
+
+S = "lie_opt/_src/"
+T = "tests/"
+
+MUTATIONS: dict[str, Mutation] = {
+    # --- solvers
+    "newton_floor": Mutation(  # |lambda| + 1 instead of max(|lambda|, eps max|lambda|)
+        S + "solvers.py",
+        "lam_mod = jnp.maximum(jnp.abs(lam), floor)",
+        "lam_mod = jnp.abs(lam) + 1.0",
+        (T + "test_solvers.py",)),
+    "newton_floor/quadratic_convergence": Mutation(
+        S + "solvers.py",
+        "lam_mod = jnp.maximum(jnp.abs(lam), floor)",
+        "lam_mod = jnp.abs(lam) + 1.0",
+        (T + "test_solvers.py::test_newton_converges_quadratically_near_the_optimum",)),
+    "bfgs_secant": Mutation(  # V = I - rho y s^T: H_new y != s
+        S + "solvers.py",
+        "V = eye - rho * jnp.outer(s, y)",
+        "V = eye - rho * jnp.outer(y, s)",
+        (T + "test_solvers.py",)),
+    "bfgs_first_step_scaling": Mutation(  # the first update starts from I, not (s.y / y.y) I
+        S + "solvers.py",
+        "H0 = jnp.where(first, (sy / jnp.maximum(y @ y, 1e-300)) * eye, Hinv)",
+        "H0 = jnp.where(first, eye, Hinv)",
+        (T + "test_solvers.py",)),
+    "steepest_descent_does_nothing": Mutation(
+        S + "solvers.py",
+        "d = -x.grad",
+        "d = 0.0 * x.grad",
+        (T + "test_solvers.py",)),
+    "no_convergence_test_at_iteration_zero": Mutation(
+        S + "solvers.py",
+        "status = jnp.where(_converged(x.cost, gnorm, gtol, atol), Status.CONVERGED, Status.RUNNING)",
+        "status = jnp.where(_converged(x.cost, gnorm, gtol, atol) & (k > 0), Status.CONVERGED, "
+        "Status.RUNNING)",
+        (T + "test_solvers.py",)),
+    # --- problem
+    "gauss_newton_halved": Mutation(  # Gauss-Newton PSD and different from exact, but wrong
+        S + "problem.py",
+        "H_u = E.T @ Hz @ E",
+        'H_u = E.T @ Hz @ E * (1.0 if hessian == "exact" else 0.5)',
+        (T + "test_problem.py",)),
+    "sample_ignores_free_time": Mutation(
+        S + "problem.py",
+        "s = np.clip(t / float(self.unpack(theta)[1]), 0.0, 1.0)",
+        "s = np.clip(t / float(self.duration), 0.0, 1.0)",
+        (T + "test_problem.py",)),
+    # --- closed chains
+    "redundant_weight_not_inverted": Mutation(  # W stored where W^-1 belongs
+        S + "closed_dynamics.py",
+        'weight_inv=jnp.asarray(np.linalg.inv(check_weight("weight", weight, len(act))))',
+        'weight_inv=jnp.asarray(check_weight("weight", weight, len(act)))',
+        (T + "test_closed_dynamics.py",)),
+    "redundant_weight_not_inverted/rower": Mutation(
+        S + "closed_dynamics.py",
+        'weight_inv=jnp.asarray(np.linalg.inv(check_weight("weight", weight, len(act))))',
+        'weight_inv=jnp.asarray(check_weight("weight", weight, len(act)))',
+        (T + "test_closed_dynamics.py::test_rower_torques_balance_virtual_work_with_minimum_weighted_norm",)),
+    "redundant_weight_not_inverted/derivatives_effort": Mutation(
+        S + "closed_dynamics.py",
+        'weight_inv=jnp.asarray(np.linalg.inv(check_weight("weight", weight, len(act))))',
+        'weight_inv=jnp.asarray(check_weight("weight", weight, len(act)))',
+        (T + "test_closed_dynamics.py::test_torque_derivatives_analytic_autodiff_fd",)),
+    # --- tree dynamics and derivatives
+    "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
+        S + "dynamics.py",
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - jnp.einsum(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + jnp.einsum(',
+        (T + "test_dynamics.py",)),
+    "gyroscopic_sign/forward_dynamics": Mutation(
+        S + "dynamics.py",
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - jnp.einsum(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + jnp.einsum(',
+        (T + "test_dynamics.py::test_forward_dynamics_matches_mj_forward",)),
+    "gyroscopic_sign/energy_balance": Mutation(
+        S + "dynamics.py",
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - jnp.einsum(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + jnp.einsum(',
+        (T + "test_dynamics.py::test_energy_balance_along_a_spline_motion",)),
+    "contracted_hessian_dropped_term": Mutation(  # the V'^T K V' term of lam . d2tau
+        S + "derivatives.py",
+        "M = M + jnp.pad(0.5 * VKV, [(0, n), (0, n)])",
+        "M = M",
+        (T + "test_derivatives.py",)),
+    "first_derivatives_factor_2": Mutation(  # dtau/dq doubled
+        S + "derivatives.py",
+        "dq = block(a, Sdot, ",
+        "dq = 2 * block(a, Sdot, ",
+        (T + "test_derivatives.py",)),
+    "first_derivatives_factor_2/mujoco_fd": Mutation(
+        S + "derivatives.py",
+        "dq = block(a, Sdot, ",
+        "dq = 2 * block(a, Sdot, ",
+        (T + "test_derivatives.py::test_first_derivatives_match_mujoco_inverse_fd",)),
+    # --- splines
+    "spline_basis_swapped": Mutation(  # Cox-de Boor's left/right coefficients exchanged
+        S + "spline.py",
+        "tables.append(left * prev[:, :-1] + right * prev[:, 1:])",
+        "tables.append(right * prev[:, :-1] + left * prev[:, 1:])",
+        (T + "test_spline.py", T + "test_problem.py")),
+}
+
+
+def copy_repo(dest: Path) -> Path:
+    root = dest / "repo"
+    shutil.copytree(REPO, root, ignore=IGNORE, symlinks=True)
+    return root
+
+
+def env_for(root: Path) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(root) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env.pop("PYTEST_ADDOPTS", None)
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    return env
+
+
+def check_import(root: Path, file: str, new: str | None) -> None:
+    """``import lie_opt`` in ``root`` must give root's package, and the module of ``file`` must
+    be root's file (holding ``new`` when given)."""
+    module = file[:-3].replace("/", ".")
+    code = (
+        "import importlib, inspect, sys, lie_opt\n"
+        f"m = importlib.import_module({module!r})\n"
+        "print(lie_opt.__file__); print(m.__file__)\n"
+        f"new = {new!r}\n"
+        "sys.exit(0 if new is None or new in inspect.getsource(m) else 3)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, env=env_for(root),
+                         capture_output=True, text=True, timeout=300)
+    paths = out.stdout.split()
+    if out.returncode != 0 or len(paths) != 2:
+        raise RuntimeError(f"import check failed (rc {out.returncode}): {out.stderr[-2000:]}")
+    for p in paths:
+        if not Path(p).resolve().is_relative_to(root.resolve()):
+            raise RuntimeError(f"import lie_opt resolved to {p}, not to the copy {root}")
+
+
+def run_pytest(root: Path, tests, timeout: float) -> tuple[int, str, float]:
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-rfE", "-p", "no:cacheprovider", *tests]
+    t0 = time.perf_counter()
+    try:
+        out = subprocess.run(cmd, cwd=root, env=env_for(root), capture_output=True, text=True,
+                             timeout=timeout)
+        rc, text = out.returncode, out.stdout + out.stderr
+    except subprocess.TimeoutExpired as e:
+        rc, text = -1, f"timeout after {timeout} s\n{e.stdout or ''}"
+    return rc, text, time.perf_counter() - t0
+
+
+def first_failure(output: str) -> str | None:
+    m = re.search(r"^(?:FAILED|ERROR) (\S+)", output, re.M)
+    return m.group(1) if m else None
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="run these mutations only")
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("--timeout", type=float, default=3600, help="seconds per pytest run")
+    ap.add_argument("--log-dir", type=Path, help="write each mutation's pytest output there")
+    ap.add_argument("--no-confirm", action="store_true",
+                    help="do not re-run the first failing test on an unmutated copy")
+    args = ap.parse_args(argv)
+    if args.list:
+        for name, m in MUTATIONS.items():
+            print(f"{name:50s} {m.file}  ->  {' '.join(m.tests)}")
+        return 0
+    names = args.only or list(MUTATIONS)
+    unknown = [n for n in names if n not in MUTATIONS]
+    if unknown:
+        ap.error(f"unknown mutations {unknown}; see --list")
+
+    rows, clean_root = [], None
+    with tempfile.TemporaryDirectory(prefix="lie_opt_mutants_") as tmp:
+        tmp = Path(tmp)
+        for name in names:
+            m = MUTATIONS[name]
+            work = tmp / name.replace("/", "__")
+            work.mkdir()
+            root = copy_repo(work)
+            target = root / m.file
+            text = target.read_text()
+            count = text.count(m.old)
+            if count != 1:
+                rows.append((name, "ERROR", f"pattern found {count} times in {m.file}", 0.0))
+                print(f"[{name}] ERROR: pattern found {count} times in {m.file}", flush=True)
+                shutil.rmtree(work)
+                continue
+            target.write_text(text.replace(m.old, m.new))
+            try:
+                check_import(root, m.file, m.new)
+            except RuntimeError as e:
+                rows.append((name, "ERROR", str(e), 0.0))
+                print(f"[{name}] ERROR: {e}", flush=True)
+                shutil.rmtree(work)
+                continue
+            print(f"[{name}] running {' '.join(m.tests)} ...", flush=True)
+            rc, out, secs = run_pytest(root, m.tests, args.timeout)
+            if args.log_dir:
+                args.log_dir.mkdir(parents=True, exist_ok=True)
+                (args.log_dir / (name.replace("/", "__") + ".log")).write_text(out)
+            if rc == 0:
+                verdict, detail = "survived", "all selected tests passed"
+            elif rc == 1:
+                verdict, detail = "caught", first_failure(out) or "(no failing test named)"
+            else:
+                verdict, detail = "ERROR", f"pytest exit {rc}: {out.strip().splitlines()[-1:] }"
+            if verdict == "caught" and not args.no_confirm and first_failure(out):
+                if clean_root is None:
+                    (tmp / "_clean").mkdir()
+                    clean_root = copy_repo(tmp / "_clean")
+                    check_import(clean_root, m.file, None)
+                crc, cout, _ = run_pytest(clean_root, [first_failure(out)], args.timeout)
+                if crc != 0:
+                    verdict, detail = "ERROR", f"{detail} also fails unmutated (exit {crc})"
+            rows.append((name, verdict, detail, secs))
+            print(f"[{name}] {verdict}: {detail} ({secs:.0f} s)", flush=True)
+            shutil.rmtree(work)
+
+    width = max(len(r[0]) for r in rows)
+    print()
+    print(f"{'mutation':{width}s}  {'result':8s}  {'time':>6s}  first failing test")
+    for name, verdict, detail, secs in rows:
+        print(f"{name:{width}s}  {verdict:8s}  {secs:5.0f}s  {detail}")
+    return 0 if all(r[1] == "caught" for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
