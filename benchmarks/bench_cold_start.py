@@ -27,30 +27,9 @@ from pathlib import Path
 CASES = ("two_link", "closed_chain", "rower", "panda")
 
 
-def _panda_problem():
-    import glob
-
-    import numpy as np
-
-    import lie_opt
-
-    hits = glob.glob(os.path.join(sys.prefix, "lib", "python*", "site-packages", "cmeel.prefix",
-                                  "share", "example-robot-data", "robots", "panda_description",
-                                  "urdf", "panda.urdf"))
-    if not hits:
-        raise SystemExit("panda: example-robot-data is not installed (pip install example-robot-data)")
-    model = lie_opt.load_urdf(hits[0])
-    rng = np.asarray(model.joint_range)
-    mid, half = rng.mean(1), 0.5 * (rng[:, 1] - rng[:, 0])
-    start, goal = mid - 0.3 * half, mid + 0.3 * half
-    return lie_opt.MinEffortProblem(model, start, goal, 1.5, 8, joint_limits=True)
-
-
 def _problem(case: str):
     import lie_opt
 
-    if case == "panda":
-        return _panda_problem()
     cs = lie_opt.models.case_study(case)
     return lie_opt.MinEffortProblem(cs["model"], cs["start"], cs["goal"], cs["duration"],
                                     cs["num_control_points"], **cs["closed_kwargs"])

@@ -4,9 +4,6 @@ Run: python examples/multistart.py [--seeds 16] [--cases lift panda rower]
 """
 
 import argparse
-import glob
-import os
-import sys
 import time
 
 import jax
@@ -18,26 +15,13 @@ import numpy as np
 import lie_opt
 
 
-def panda_problem():
-    hits = glob.glob(os.path.join(sys.prefix, "lib", "python*", "site-packages", "cmeel.prefix",
-                                  "share", "example-robot-data", "robots", "panda_description",
-                                  "urdf", "panda.urdf"))
-    if not hits:
-        raise SystemExit("the Panda needs example-robot-data (pip install example-robot-data)")
-    model = lie_opt.load_urdf(hits[0])
-    rng = np.asarray(model.joint_range)
-    mid, half = rng.mean(1), 0.5 * (rng[:, 1] - rng[:, 0])
-    return lie_opt.MinEffortProblem(model, mid - 0.3 * half, mid + 0.3 * half, 1.5, 8,
-                                    joint_limits=True)
-
-
 def case_problem(name):
     cs = lie_opt.models.case_study(name)
     return lie_opt.MinEffortProblem(cs["model"], cs["start"], cs["goal"], cs["duration"],
                                     cs["num_control_points"], **cs["closed_kwargs"])
 
 
-CASES = {"lift": lambda: case_problem("two_link"), "panda": panda_problem,
+CASES = {"lift": lambda: case_problem("two_link"), "panda": lambda: case_problem("panda"),
          "rower": lambda: case_problem("rower")}
 
 ap = argparse.ArgumentParser()

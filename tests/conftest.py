@@ -55,3 +55,20 @@ def newton_solution(lift):
     import lie_opt
 
     return lie_opt.solve(lift, "newton")
+
+
+# Closed chains shared by test_closure.py and test_closed_dynamics.py.
+@pytest.fixture(scope="session")
+def four_bar():
+    import lie_opt
+    from lie_opt.models.generators import four_bar_xml
+
+    return lie_opt.load_mjcf(four_bar_xml())
+
+
+@pytest.fixture(scope="session")
+def arm():
+    from lie_opt import models
+
+    return models.closed_chain()
+

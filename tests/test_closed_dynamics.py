@@ -18,16 +18,6 @@ from tolerances import TOL, assert_close
 ROWER_KW = dict(independent=models.ROWER_INDEPENDENT, applied_torques={"oar_pivot": -40.0})
 
 
-@pytest.fixture(scope="module")
-def four_bar():
-    return lie_opt.load_mjcf(four_bar_xml())
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return models.closed_chain()
-
-
 def _states(rng, dyn, num, scale=0.3):
     na = dyn.num_coordinates
     ref = np.asarray(dyn.reference)[list(dyn.independent)]

@@ -15,16 +15,6 @@ from lie_opt.models.generators import four_bar_xml
 from tolerances import assert_close
 
 
-@pytest.fixture(scope="module")
-def four_bar():
-    return lie_opt.load_mjcf(four_bar_xml())
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return models.closed_chain()
-
-
 def test_constraint_jacobian_derivatives_vs_autodiff(arm):
     """Appendix [79]-[86] applied recursively: dJ[u], d2J[u, v], d3J[u, v, w] against nested jvp's
     of J at a generic (open) q; symmetry; the family-broadcast jet against single directions."""

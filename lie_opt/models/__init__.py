@@ -3,7 +3,9 @@
     two_link()      planar 2-link arm (case study 1)
     closed_chain()  PHANToM-like parallelogram arm, exactly actuated (case study 2, Fig. 2)
     rower()         planar rower, redundantly actuated, 2 weld loops (case study 3, Figs. 4-5)
-    case_study(name) -> dict(model, start, goal, duration, num_control_points, closed_kwargs)
+    panda()         the Franka Panda of example-robot-data (when installed)
+    case_study(name) -> dict(model, start, goal, duration, num_control_points, closed_kwargs);
+                    "panda" is a case too (a reach across 60 % of every joint's range)
 
 so that ``MinEffortProblem(cs["model"], cs["start"], cs["goal"], cs["duration"],
 cs["num_control_points"], **cs["closed_kwargs"])`` is the case study (``closed_kwargs`` holds the
@@ -19,10 +21,11 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from .._src.mjcf import load_mjcf
+from .._src.mjcf import load_mjcf, load_urdf
 from .._src.model import Model
 
-__all__ = ["two_link", "closed_chain", "rower", "case_study", "CASE_STUDIES", "path", "keyframe"]
+__all__ = ["two_link", "closed_chain", "rower", "panda", "case_study", "CASE_STUDIES", "path",
+           "keyframe"]
 
 _DIR = Path(__file__).resolve().parent
 CASE_STUDIES = ("two_link", "closed_chain", "rower")
@@ -67,6 +70,23 @@ def rower() -> Model:
     return load_mjcf(path("rower"))
 
 
+def panda() -> Model:
+    """The Franka Panda of example-robot-data (7 arm joints and 2 finger slides), through
+    :func:`lie_opt.load_urdf`; the package must be installed (``pip install example-robot-data``)."""
+    import glob
+    import sys
+    import warnings
+
+    pattern = ("lib/python*/site-packages/cmeel.prefix/share/example-robot-data/robots/"
+               "panda_description/urdf/panda.urdf")
+    hits = sorted(glob.glob(str(Path(sys.prefix) / pattern)))
+    if not hits:
+        raise ValueError("panda: not found; install example-robot-data (pip install example-robot-data)")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="load_urdf: dropped")  # visual meshes only
+        return load_urdf(hits[0])
+
+
 def case_study(name: str) -> dict:
     """The case study ``name`` (one of :data:`CASE_STUDIES`) as a dict with keys model, start,
     goal, duration, num_control_points, closed_kwargs (the ClosedChainDynamics arguments)."""
@@ -97,4 +117,11 @@ def case_study(name: str) -> dict:
                     goal=keyframe("rower", "finish")[idx], duration=1.0, num_control_points=10,
                     closed_kwargs=dict(independent=ROWER_INDEPENDENT,
                                        applied_torques={"oar_pivot": ROWER_OAR_TORQUE}))
-    raise ValueError(f"name: unknown case study {name!r}; have {CASE_STUDIES}")
+    if name == "panda":
+        m = panda()
+        rng = np.asarray(m.joint_range)
+        mid, half = rng.mean(1), 0.5 * (rng[:, 1] - rng[:, 0])
+        # A reach across 60 % of every joint's range in 1.5 s, inside the (soft) joint limits.
+        return dict(model=m, start=mid - 0.3 * half, goal=mid + 0.3 * half, duration=1.5,
+                    num_control_points=8, closed_kwargs=dict(joint_limits=True))
+    raise ValueError(f"name: unknown case study {name!r}; have {CASE_STUDIES + ('panda',)}")
