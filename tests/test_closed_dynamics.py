@@ -234,8 +234,9 @@ def test_external_wrench_on_closed_chain_obeys_virtual_work(case, arm, four_bar)
         q = dyn0.full_state(qa, z, z)[0]
         return lie_opt.link_poses(model, q)[link], q
 
+    along = jax.jit(lambda u: jax.jvp(pose, (qa,), (u,)))
     for u in np.eye(qa.shape[0]):
-        (T, _), (dT, dq) = jax.jvp(pose, (qa,), (jnp.asarray(u),))
+        (T, _), (dT, dq) = along(jnp.asarray(u))
         V = lie_opt.lie.twist_vee(jnp.linalg.inv(T) @ dT)  # body twist (w, v)
         power = d_tau @ dq[jnp.asarray(model.actuated)]
         assert_close(power, -F[link] @ V, "virtual_work", f"{case}: virtual work, u = {u}")
@@ -243,7 +244,8 @@ def test_external_wrench_on_closed_chain_obeys_virtual_work(case, arm, four_bar)
     cs = dict(start=np.asarray(qa), goal=np.asarray(qa) + 0.05, duration=1.0, num_control_points=7)
     J0 = lie_opt.MinEffortProblem(model, **cs, **kw)
     JF = lie_opt.MinEffortProblem(model, **cs, f_ext=F, **kw)
-    assert abs(float(JF.cost(JF.initial_guess())) - float(J0.cost(J0.initial_guess()))) > 1e-3
+    effort = jax.jit(lambda p: p.cost(p.initial_guess()))
+    assert abs(float(effort(JF)) - float(effort(J0))) > 1e-3
 
 
 def test_mujoco_replay_tracks_motion(arm):

@@ -529,3 +529,19 @@ def test_multistart_guesses_are_seeded_and_scaled(lift):
     assert 0.05 * PI < np.std(dev[..., 0]) < 0.2 * PI and np.std(dev[..., 1]) < 0.2
     with pytest.raises(ValueError, match="num_starts"):
         lie_opt.solve_multistart(lift, num_starts=0)
+
+
+def test_bad_durations_are_refused_eagerly_and_reported_per_member(lift):
+    """A non-positive duration: ValueError naming it from the constructor and with_boundary; in
+    a batch, INVALID_INPUT with a NaN cost for that member only, never a negative effort."""
+    with pytest.raises(ValueError, match="duration"):
+        lift.with_boundary(duration=-1.0)
+    with pytest.raises(ValueError, match="duration"):
+        lie_opt.MinEffortProblem(lift.dynamics.model, [0.0, 0.0], [1.0, 0.0], 0.0)
+    starts = np.zeros((3, 2))
+    goals = np.tile([1.0, 0.0], (3, 1))
+    r = lie_opt.solve_batch(lift, starts, goals, durations=[1.0, -1.0, 0.0], max_iter=50)
+    assert [int(s) for s in r.status] == [0, int(Status.INVALID_INPUT), int(Status.INVALID_INPUT)]
+    assert np.isfinite(float(r.cost[0])) and np.all(np.isnan(np.asarray(r.cost[1:])))
+    with pytest.raises(ValueError, match="starts"):
+        lie_opt.solve_batch(lift, np.zeros((3, 5)), goals)
