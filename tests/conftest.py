@@ -23,6 +23,12 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# Property tests draw the same examples on every run (derandomized: a fixed seed per test), so a
+# failure is reproducible and a pass means the same thing each time.
+settings.register_profile("lie_opt", derandomize=True, deadline=None)
+settings.load_profile("lie_opt")
 
 PI = np.pi
 
