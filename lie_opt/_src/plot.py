@@ -135,7 +135,7 @@ def convergence_figure(
     for name, r in results.items():
         if np.ndim(r.cost) != 0:
             raise ValueError(f"results[{name!r}]: a batch; pass single solves")
-        h = {k: np.asarray(v) for k, v in r.history.items()}
+        h = {k: np.asarray(v) for k, v in r.history._asdict().items()}
         last = int(r.iterations)
         hist[name] = {k: v[: last + 1] for k, v in h.items()}
     if best_cost is None:
