@@ -12,7 +12,6 @@ import pytest
 
 import lie_opt
 from lie_opt import closed, models
-from lie_opt.models.generators import four_bar_xml
 from tolerances import TOL, assert_close
 
 ROWER_KW = dict(independent=models.ROWER_INDEPENDENT, applied_torques={"oar_pivot": -40.0})

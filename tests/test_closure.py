@@ -8,10 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import lie_opt
-from lie_opt import closed, models
+from lie_opt import closed
 from lie_opt._src import closure
-from lie_opt.models.generators import four_bar_xml
 from tolerances import assert_close
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from typing import Literal, Sequence
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
