@@ -161,3 +161,29 @@ def test_bad_problem_arguments_name_the_argument(two_link):
         lie_opt.MinEffortProblem(two_link, [0, 0], [1, 1], 1.0, num_control_points=5)
     with pytest.raises(ValueError, match="weight"):
         lie_opt.MinEffortProblem(two_link, [0, 0], [1, 1], 1.0, weight=[1.0, -1.0])
+
+
+def test_closed_chain_cost_hessian_shares_terms_exactly(four_bar):
+    """The closed chain's cost Hessian, assembled with the shared first- and second-order terms
+    (ClosedChainDynamics.torques_jacobian_and_hessian), against jax.hessian of the cost itself,
+    central differences of the analytic gradient, and the two separate passes it replaces; on a
+    weighted, redundantly actuated four-bar with an applied torque."""
+    dyn = lie_opt.ClosedChainDynamics(four_bar.replace(actuated=(0, 2)), independent=("crank",),
+                                      weight=[1.0, 3.0], applied_torques={"coupler": 0.3})
+    p = lie_opt.MinEffortProblem(four_bar, [0.0], [0.5], 1.0, 7, dynamics=dyn, weight=[1.0, 3.0])
+    theta = p.initial_guess() + 0.05 * np.random.default_rng(2).normal(size=p.num_params)
+    _, g, H = jax.jit(lambda th: p.cost_grad_hessian(th))(theta)
+    assert_close(H, jax.jit(jax.hessian(p.cost))(theta), "closed_analytic_vs_autodiff",
+                 "cost Hessian vs jax.hessian(cost)")
+    grad = jax.jit(lambda th: p.cost_and_grad(th)[1])
+    h = 1e-6
+    fd = np.stack([(grad(theta + h * e) - grad(theta - h * e)) / (2 * h) for e in np.eye(theta.size)])
+    assert_close(H, fd, "finite_difference", "cost Hessian vs central differences of the gradient")
+    x = jnp.asarray([0.1, 0.4, -0.3])
+    lam = jnp.asarray([0.7, -1.2])
+    tau, D, Hs = jax.jit(lambda x: dyn.torques_jacobian_and_hessian(x[:1], x[1:2], x[2:], lambda t, d: lam))(x)
+    tau2, D2 = jax.jit(lambda x: dyn.torques_and_jacobian(x[:1], x[1:2], x[2:]))(x)
+    H2 = jax.jit(lambda x: dyn.contracted_hessian(x[:1], x[1:2], x[2:], lam))(x)
+    assert_close(Hs, H2, "closed_analytic_vs_autodiff", "shared terms = separate contracted pass")
+    assert_close(D, D2, "closed_analytic_vs_autodiff", "shared terms = separate first-order pass")
+    assert_close(tau, tau2, "closed_analytic_vs_autodiff", "torques")

@@ -124,6 +124,11 @@ MUTATIONS: dict[str, Mutation] = {
         "M = M + jnp.pad(0.5 * VKV, [(0, n), (0, n)])",
         "M = M",
         (T + "test_derivatives.py",)),
+    "closed_kinematic_curvature_dropped": Mutation(  # closed chains' curvature term K
+        S + "closed_derivatives.py",
+        "H = t.E.T @ C @ t.E + cross + cross.T + kinematic_curvature(dyn, t, t.D_red.T @ nu, lam)",
+        "H = t.E.T @ C @ t.E + cross + cross.T",
+        (T + "test_problem.py::test_closed_chain_cost_hessian_shares_terms_exactly",)),
     "first_derivatives_factor_2": Mutation(  # dtau/dq doubled
         S + "derivatives.py",
         "dq = block(a, Sdot, ",
@@ -179,7 +184,7 @@ def check_import(root: Path, file: str, new: str | None) -> None:
 
 
 def run_pytest(root: Path, tests, timeout: float) -> tuple[int, str, float]:
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-rfE", "-p", "no:cacheprovider", *tests]
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-rfE", "-n", "0", "-p", "no:cacheprovider", *tests]
     t0 = time.perf_counter()
     try:
         out = subprocess.run(cmd, cwd=root, env=env_for(root), capture_output=True, text=True,
