@@ -62,8 +62,8 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_solvers.py",)),
     "bfgs_first_step_scaling": Mutation(  # the first update starts from I, not (s.y / y.y) I
         S + "solvers.py",
-        "H0 = jnp.where(first, (sy / jnp.maximum(y @ y, 1e-300)) * eye, Hinv)",
-        "H0 = jnp.where(first, eye, Hinv)",
+        "H0 = jnp.where(first & (sy > 0), (sy / jnp.maximum(y @ y, 1e-300)) * eye, Hinv)",
+        "H0 = jnp.where(first & (sy > 0), eye, Hinv)",
         (T + "test_solvers.py",)),
     "steepest_descent_does_nothing": Mutation(
         S + "solvers.py",
