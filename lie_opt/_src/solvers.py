@@ -19,7 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from jax import Array
-from jax.sharding import Mesh, PartitionSpec
+from jax.experimental import multihost_utils
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .interface import check_derivatives
 from .problem import HESSIANS, MinEffortProblem
@@ -463,11 +464,14 @@ def solve_batch(
     ``Status.NON_FINITE``, members with a non-positive duration with ``Status.INVALID_INPUT``
     (cost NaN), and neither touches the others.
 
-    devices: None (the default device), "all" (every local device) or a 1-d
-    ``jax.sharding.Mesh``: the batch axis is split across the mesh with ``jax.shard_map``, each
-    device running its own while-loops (no per-iteration synchronisation). The batch is padded
-    to a multiple of the device count with copies of member 0, which are dropped again, so the
-    result is in the caller's order and equals the unsharded one.
+    devices: None (the default device), "all" (``jax.devices()``: every device of every
+    process) or a 1-d ``jax.sharding.Mesh``: the batch axis is split across the mesh with
+    ``jax.shard_map``, each device running its own while-loops (no per-iteration
+    synchronisation). The batch is padded to a multiple of the device count with copies of
+    member 0, which are dropped again, so the result is in the caller's order and equals the
+    unsharded one. In a run of several processes (``jax.distributed.initialize``; docs/
+    optimization.md §7) every process calls solve_batch eagerly with the same full inputs and
+    gets the whole batch back as ordinary arrays.
 
     matmul_precision: as in :func:`solve`.
     """
@@ -490,9 +494,12 @@ def solve_batch(
     k = mesh.devices.size
     pad = (-B) % k
     padded = [jnp.concatenate([a, jnp.repeat(a[:1], pad, 0)]) for a in (starts, goals, durations)]
+    split = PartitionSpec(mesh.axis_names[0])
     with _precision(matmul_precision):
-        res = _sharded(problem, *padded, mesh, *args)
-    return jax.tree_util.tree_map(lambda a: a[:B], _with_problem(res, problem, starts, goals, durations))
+        res = _sharded(_on_mesh(problem, mesh, PartitionSpec()), *_on_mesh(padded, mesh, split),
+                       mesh, *args)
+    res = jax.tree_util.tree_map(lambda a: a[:B], _gathered(res, mesh))
+    return _with_problem(res, problem, starts, goals, durations)
 
 
 def multistart_guesses(problem: MinEffortProblem, num_starts: int, seed: int = 0,
@@ -579,11 +586,32 @@ def _mesh(devices) -> Mesh:
     raise ValueError(f"devices: expected None, 'all' or a jax.sharding.Mesh, got {devices!r}")
 
 
+def _on_mesh(tree, mesh: Mesh, spec: PartitionSpec):
+    """The arrays of ``tree`` laid out on ``mesh`` as ``spec`` says. On a mesh of one process's
+    devices they are returned as they are (jit places them); on a mesh spanning processes each
+    becomes a global array built from this process's copy, which every process holds in full."""
+    if not mesh.is_multi_process:
+        return tree
+    sharding = NamedSharding(mesh, spec)
+
+    def place(a):
+        a = np.asarray(a)
+        return jax.make_array_from_callback(a.shape, sharding, lambda index: a[index])
+
+    return jax.tree_util.tree_map(place, tree)
+
+
+def _gathered(tree, mesh: Mesh):
+    """The arrays of ``tree`` (outputs of a program over ``mesh``) as this process's arrays: on
+    a mesh spanning processes each is gathered whole onto every process."""
+    if not mesh.is_multi_process:
+        return tree
+    return jax.tree_util.tree_map(jnp.asarray, multihost_utils.process_allgather(tree, tiled=True))
+
+
 def _with_problem(res: Result, problem, starts, goals, durations) -> Result:
     """Attach the batched problem (boundary values per member) to a sharded result."""
     batched = jax.vmap(lambda s, g, T: problem.with_boundary(s, g, T))(starts, goals, durations)
-    pad = res.cost.shape[0] - starts.shape[0]
-    batched = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, 0)]), batched)
     return replace(res, problem=batched)
 
 
