@@ -2,7 +2,7 @@
 optimization in JAX (Lee, Kim, Park, Kim, Bobrow, IEEE T-RO 2005).
 
 The implementation lives in ``lie_opt._src``; this module and the public submodules
-(``lie``, ``closed``, ``spline``, ``autodiff``, ``optimize``, ``models``, ``plot``) re-export
+(``lie``, ``closed``, ``spline``, ``autodiff``, ``optimize``, ``models``, ``robots``, ``plot``) re-export
 what users may rely on.
 """
 
@@ -11,6 +11,7 @@ from lie_opt import closed as closed
 from lie_opt import lie as lie
 from lie_opt import models as models
 from lie_opt import optimize as optimize
+from lie_opt import robots as robots
 from lie_opt import spline as spline
 from lie_opt._src.cache import enable_compilation_cache as enable_compilation_cache
 from lie_opt._src.closed_dynamics import ClosedChainDynamics as ClosedChainDynamics

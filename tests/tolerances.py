@@ -24,6 +24,9 @@ TOL = {
     # Pinocchio's C++ RNEA derivatives (world-frame algorithm) on the same MJCF: a different
     # order of operations for the same exact quantities; agreement measured at ~1e-13.
     "analytic_vs_pinocchio": 1e-10,
+    # Pinocchio's rnea / crba on the URDF itself (its own parser, fixed joints merged by it):
+    # the same rigid-body quantities through a different recursion, ~1e-15 measured.
+    "id_vs_pinocchio": 1e-10,
     # Central differences with step h = 1e-6 (relative): truncation O(h^2 |f'''|) ~ 1e-12 and
     # rounding O(eps |f| / h) ~ 1e-10 relative; 1e-6 leaves room for large third derivatives.
     "finite_difference": 1e-6,

@@ -145,6 +145,12 @@ MUTATIONS: dict[str, Mutation] = {
         "tables.append(left * prev[:, :-1] + right * prev[:, 1:])",
         "tables.append(right * prev[:, :-1] + left * prev[:, 1:])",
         (T + "test_spline.py", T + "test_problem.py")),
+    # --- URDF loading
+    "urdf_rpy_ignored": Mutation(  # inertial and fixed-joint origins lose their rotation
+        S + "mjcf.py",
+        "T[:3, :3] = np.array([[cy * cp,",
+        "T[:3, :3] = np.eye(3) + 0 * np.array([[cy * cp,",
+        (T + "test_robots.py",)),
 }
 
 

@@ -9,8 +9,8 @@ What maps to what:
   * a body without joints -> merged into its parent's link (its inertia added there);
   * ``<equality><connect|weld>`` -> loop closures; ``<motor joint=...>`` -> actuated joints;
   * armature, damping and joint stiffness -> the joint-space terms MuJoCo's inverse dynamics adds.
-Unsupported (raise ValueError naming the element): free and ball joints, friction loss, gravity
-compensation, fluid forces, tendon or site transmissions, joint/tendon equality constraints.
+Unsupported (raise ValueError naming the element): free and ball joints, friction loss (unless
+``ignore_friction=True``, which sets it aside with a warning per joint), gravity compensation, fluid forces, tendon or site transmissions, joint/tendon equality constraints.
 Joint limits are kept as ``joint_range`` for the optimizer; MuJoCo's limit forces are not
 modelled (they act only when a limit is violated).
 """
@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from . import lie
-from .model import LoopClosure, Model
+from .model import LoopClosure, Model, MujocoSource
 
 __all__ = ["load_mjcf", "load_urdf", "from_mujoco"]
 
@@ -54,16 +54,18 @@ def load_mjcf(path_or_xml: str | os.PathLike, **kwargs) -> Model:
     return from_mujoco(mj, **kwargs)
 
 
-def from_mujoco(mj, *, actuated: Sequence[str] | None = None) -> Model:
+def from_mujoco(mj, *, actuated: Sequence[str] | None = None, ignore_friction: bool = False) -> Model:
     """Build a :class:`Model` from a compiled ``mujoco.MjModel``.
 
     Args:
-      mj: the compiled model.
+      mj: the compiled model (kept in the model's ``source`` for rendering and simulation).
       actuated: names of the actuated joints; by default the joints driven by ``<motor>`` (or any
         joint-transmission actuator), or every joint if the model has no actuator.
+      ignore_friction: set joint friction loss aside (a warning names each joint) instead of
+        refusing the model; the optimized torques then omit the friction a real drive would add.
     """
     mujoco = _mujoco()
-    _check_supported(mj, mujoco)
+    _check_supported(mj, mujoco, ignore_friction)
 
     def name(kind, i):
         s = mujoco.mj_id2name(mj, kind, i)
@@ -125,6 +127,7 @@ def from_mujoco(mj, *, actuated: Sequence[str] | None = None) -> Model:
         stiffness=np.array(stiffness),
         springref=np.array(springref),
         joint_range=np.array(jrange),
+        source=MujocoSource.from_mjmodel(mj),
     )
 
 
@@ -160,15 +163,25 @@ _exp = jax.jit(lie.exp)  # one compilation, instead of one per primitive op
 
 
 def _body_inertia(mj, b: int, T_link_body: np.ndarray) -> np.ndarray:
-    """G of body b expressed in its link's frame: Ad_{T_body_link}^T G_b Ad_{T_body_link}."""
+    """G of body b expressed in its link's frame."""
     m = float(mj.body_mass[b])
     if m == 0.0 and not np.any(mj.body_inertia[b]):
         return np.zeros((6, 6))
     R = quat_to_matrix(mj.body_iquat[b])
-    Ic = R @ np.diag(mj.body_inertia[b]) @ R.T
-    r = np.asarray(mj.body_ipos[b], dtype=np.float64)
+    return _in_link_frame(_spatial_inertia(m, R @ np.diag(mj.body_inertia[b]) @ R.T, mj.body_ipos[b]),
+                          T_link_body)
+
+
+def _spatial_inertia(m: float, Ic: np.ndarray, r) -> np.ndarray:
+    """G (eq. [20]) of a body of mass m, rotational inertia Ic about its centre of mass r, both
+    in the body's frame (docs/spatial_algebra.md §4)."""
+    r = np.asarray(r, dtype=np.float64)
     rh = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
-    G = np.block([[Ic - m * rh @ rh, m * rh], [-m * rh, m * np.eye(3)]])
+    return np.block([[Ic - m * rh @ rh, m * rh], [-m * rh, m * np.eye(3)]])
+
+
+def _in_link_frame(G: np.ndarray, T_link_body: np.ndarray) -> np.ndarray:
+    """Ad_{T_body_link}^T G Ad_{T_body_link}: a body's G moved to its link's frame."""
     Tbl = np.linalg.inv(T_link_body)
     Rb, pb = Tbl[:3, :3], Tbl[:3, 3]
     ph = np.array([[0, -pb[2], pb[1]], [pb[2], 0, -pb[0]], [-pb[1], pb[0], 0]])
@@ -176,7 +189,70 @@ def _body_inertia(mj, b: int, T_link_body: np.ndarray) -> np.ndarray:
     return Ad.T @ G @ Ad
 
 
-def _check_supported(mj, mujoco) -> None:
+# ----------------------------------------------------------------------------- URDF inertials
+def _urdf_origin(elem) -> np.ndarray:
+    """The (4, 4) pose of a URDF ``<origin xyz rpy>`` (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    o = elem.find("origin")
+    xyz = np.array((o.get("xyz") or "0 0 0").split(), float) if o is not None else np.zeros(3)
+    r, p, y = np.array((o.get("rpy") or "0 0 0").split(), float) if o is not None else np.zeros(3)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                          [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                          [-sp, cp * sr, cp * cr]])
+    T[:3, 3] = xyz
+    return T
+
+
+def _urdf_link_inertia(link) -> tuple[float, np.ndarray]:
+    """(mass, G in the link's frame) of a URDF ``<link>``'s ``<inertial>`` (zeros if none)."""
+    inertial = link.find("inertial")
+    if inertial is None:
+        return 0.0, np.zeros((6, 6))
+    mass = inertial.find("mass")
+    m = float(mass.get("value", 0.0)) if mass is not None else 0.0
+    i = inertial.find("inertia")
+    g = {k: float(i.get(k, 0.0)) if i is not None else 0.0
+         for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    I = np.array([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
+                  [g["ixz"], g["iyz"], g["izz"]]])
+    T = _urdf_origin(inertial)
+    R = T[:3, :3]
+    return m, _spatial_inertia(m, R @ I @ R.T, T[:3, 3])
+
+
+def _urdf_inertias(root, model: Model) -> tuple[np.ndarray, list[str]]:
+    """Each link's G summed from the URDF's ``<inertial>`` elements, and the URDF links whose
+    inertia MuJoCo's importer did not keep as written (e.g. a massless link with a rotational
+    inertia, which MuJoCo drops and Pinocchio keeps).
+
+    Every URDF link is carried by the model link of its nearest ancestor that MuJoCo kept as a
+    body (fixed joints are fused), at the pose composed from the fixed joints' origins.
+    """
+    parent_joint = {j.find("child").get("link"): j for j in root.iter("joint")
+                    if j.find("child") is not None and j.find("parent") is not None}
+    bodies = {name: b for b, name in enumerate(model.body_names)}
+    offsets = np.asarray(model.body_offset)
+    G = np.zeros((model.n, 6, 6))
+    massless = []
+    for link in root.iter("link"):
+        name, T = link.get("name"), np.eye(4)
+        while name not in bodies and name in parent_joint:  # fused into an ancestor's body
+            joint = parent_joint[name]
+            T = _urdf_origin(joint) @ T
+            name = joint.find("parent").get("link")
+        k = model.body_link[bodies[name]] if name in bodies else -1
+        if k < 0:  # on the world
+            continue
+        m, G_link = _urdf_link_inertia(link)
+        if m == 0.0 and np.any(G_link):
+            massless.append(link.get("name"))
+        G[k] += _in_link_frame(G_link, offsets[bodies[name]] @ T)
+    return G, massless
+
+
+
+def _check_supported(mj, mujoco, ignore_friction: bool = False) -> None:
     def jname(j):
         return mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, j) or f"#{j}"
 
@@ -187,8 +263,14 @@ def _check_supported(mj, mujoco) -> None:
         if t == mujoco.mjtJoint.mjJNT_BALL:
             raise ValueError(f"joint {jname(j)!r}: ball joints are not supported (use three hinges)")
     if np.any(mj.dof_frictionloss != 0):
-        j = int(mj.dof_jntid[np.flatnonzero(mj.dof_frictionloss)[0]])
-        raise ValueError(f"joint {jname(j)!r}: frictionloss is not supported")
+        dofs = np.flatnonzero(mj.dof_frictionloss)
+        if not ignore_friction:
+            j = int(mj.dof_jntid[dofs[0]])
+            raise ValueError(f"joint {jname(j)!r}: frictionloss is not supported (pass "
+                             "ignore_friction=True to set it aside)")
+        for d in dofs:
+            warnings.warn(f"joint {jname(int(mj.dof_jntid[d]))!r}: frictionloss "
+                          f"{float(mj.dof_frictionloss[d]):g} ignored (ignore_friction=True)", stacklevel=4)
     if hasattr(mj, "body_gravcomp") and np.any(mj.body_gravcomp != 0):
         b = int(np.flatnonzero(mj.body_gravcomp)[0])
         bname = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_BODY, b) or f"#{b}"
@@ -273,7 +355,9 @@ _MESH_FORMATS = (".stl", ".obj", ".msh")
 
 
 def load_urdf(path: str | os.PathLike, package_dirs: Sequence[str | os.PathLike] = (), **kwargs) -> Model:
-    """Load a URDF through MuJoCo's URDF compiler.
+    """Load a URDF through MuJoCo's URDF compiler; each link's inertia is then summed from the
+    URDF's ``<inertial>`` elements as written (a warning names the links where MuJoCo's reading
+    differs, e.g. a massless link carrying a rotational inertia).
 
     ``<mimic>`` couplings (e.g. gripper fingers) are removed with a warning: the mimicking joint
     becomes an independent joint. ``package://NAME/...`` mesh paths are resolved against ``package_dirs`` and the folders above
@@ -326,7 +410,20 @@ def load_urdf(path: str | os.PathLike, package_dirs: Sequence[str | os.PathLike]
         mj = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
     except ValueError as e:
         raise ValueError(f"path: MuJoCo could not compile the URDF {str(path)!r}: {e}") from e
-    return from_mujoco(mj, **kwargs)
+    model = from_mujoco(mj, **kwargs)
+    G, massless = _urdf_inertias(root, model)
+    kept = np.asarray(model.inertias)  # float32 unless jax_enable_x64: compare to its precision
+    tol = 1e4 * np.finfo(kept.dtype).eps * max(1.0, np.abs(G).max())
+    changed = np.max(np.abs(G - kept), axis=(1, 2)) > tol
+    if np.any(changed):
+        why = (f"massless links with a rotational inertia ({', '.join(massless)}), which MuJoCo's "
+               "importer drops" if massless else "MuJoCo's importer changed them")
+        warnings.warn(
+            f"load_urdf: links {[model.joint_names[k] for k in np.flatnonzero(changed)]} (named by "
+            f"their joints) take their inertia from the URDF's <inertial> elements as written, as "
+            f"Pinocchio does: {why}", stacklevel=2)
+        model = model.replace(inertias=jax.numpy.asarray(G))
+    return model
 
 
 def _resolve_mesh(filename: str, base: Path, search: list[Path]) -> Path | None:

@@ -25,7 +25,62 @@ from .tree import WALKS
 JointKind = Literal["revolute", "prismatic"]
 JOINT_KINDS: tuple[str, ...] = ("revolute", "prismatic")
 
-__all__ = ["Model", "LoopClosure", "JOINT_KINDS"]
+__all__ = ["Model", "LoopClosure", "MujocoSource", "JOINT_KINDS"]
+
+
+class MujocoSource:
+    """The compiled MuJoCo model a :class:`Model` was read from, kept as MuJoCo's binary (MJB)
+    so that rendering and simulation see the same bodies, geoms and joints.
+
+    Hashable by content (a static field of the model: two models from the same file share jit
+    caches); :meth:`mjmodel` rebuilds a fresh ``mujoco.MjModel``.
+    """
+
+    __slots__ = ("mjb", "_digest")
+
+    def __init__(self, mjb: bytes):
+        import hashlib
+
+        self.mjb = bytes(mjb)
+        self._digest = hashlib.sha256(self.mjb).digest()
+
+    @classmethod
+    def from_mjmodel(cls, mj) -> "MujocoSource":
+        import mujoco
+
+        buf = np.zeros(mujoco.mj_sizeModel(mj), np.uint8)
+        mujoco.mj_saveModel(mj, None, buf)
+        return cls(buf.tobytes())
+
+    def mjmodel(self):
+        """A new ``mujoco.MjModel`` compiled from the stored binary."""
+        import os
+        import tempfile
+
+        import mujoco
+
+        fd, path = tempfile.mkstemp(suffix=".mjb")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(self.mjb)
+            return mujoco.MjModel.from_binary_path(path)
+        finally:
+            os.unlink(path)
+
+    def __getstate__(self):
+        return self.mjb
+
+    def __setstate__(self, mjb):
+        MujocoSource.__init__(self, mjb)
+
+    def __hash__(self) -> int:
+        return hash(self._digest)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, MujocoSource) and other._digest == self._digest
+
+    def __repr__(self) -> str:
+        return f"MujocoSource({len(self.mjb)} bytes)"
 
 
 @pytree_dataclass
@@ -82,6 +137,7 @@ class Model:
     stiffness: Array
     springref: Array
     joint_range: Array
+    source: MujocoSource | None = static_field(default=None)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -106,13 +162,15 @@ class Model:
         springref: np.ndarray | None = None,
         joint_range: np.ndarray | None = None,
         tree_walk: str = "auto",
+        source: MujocoSource | None = None,
     ) -> "Model":
         """Validate and freeze a model. Raises ValueError naming the offending argument.
 
         ``armature``, ``damping``, ``stiffness`` and ``springref`` (n,) are the joint-space terms
         MuJoCo adds to its inverse dynamics (tau += armature qdd + damping qd + stiffness
         (q - springref)); they default to zero. ``joint_range`` (n, 2) defaults to (-inf, inf)
-        and is used only by the optimizer's joint-limit penalty.
+        and is used only by the optimizer's joint-limit penalty. ``source`` is the MuJoCo model it
+        was read from (rendering and simulation need it), None for a model built by hand.
         """
         if tree_walk not in WALKS:
             raise ValueError(f"tree_walk: expected one of {WALKS}, got {tree_walk!r}")
@@ -201,6 +259,7 @@ class Model:
             stiffness=jnp.asarray(stiffness),
             springref=jnp.asarray(springref),
             joint_range=jnp.asarray(joint_range),
+            source=source,
         )
 
     # ------------------------------------------------------------------ properties

@@ -71,20 +71,11 @@ def rower() -> Model:
 
 
 def panda() -> Model:
-    """The Franka Panda of example-robot-data (7 arm joints and 2 finger slides), through
-    :func:`lie_opt.load_urdf`; the package must be installed (``pip install example-robot-data``)."""
-    import glob
-    import sys
-    import warnings
+    """The Franka Panda of example-robot-data (7 arm joints and 2 finger slides), i.e.
+    ``lie_opt.robots.load("panda")``; the package must be installed (``pip install example-robot-data``)."""
+    from .._src.robots import load
 
-    pattern = ("lib/python*/site-packages/cmeel.prefix/share/example-robot-data/robots/"
-               "panda_description/urdf/panda.urdf")
-    hits = sorted(glob.glob(str(Path(sys.prefix) / pattern)))
-    if not hits:
-        raise ValueError("panda: not found; install example-robot-data (pip install example-robot-data)")
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="load_urdf: dropped")  # visual meshes only
-        return load_urdf(hits[0])
+    return load("panda")
 
 
 def case_study(name: str) -> dict:
