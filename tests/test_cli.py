@@ -1,6 +1,7 @@
 """Tests for the `lie-opt` command line (cli.py): one Newton run of the two-link case end to
-end writes its tables, results and figures; `list` names the case studies; an unknown case is a
-clear error."""
+end writes its tables, results and figures, and `solve` of the same motion (registry name,
+keyframes) gives the same optimum; `list` and `robots` name what is there; bad arguments are
+clear errors."""
 
 import json
 
@@ -32,6 +33,16 @@ def test_run_two_link_newton_writes_results(tmp_path, capsys):
     np.testing.assert_allclose(data["q"][-1], [np.pi / 2, 0.0], atol=1e-12)  # the goal pose
     assert data["history_cost"][-1] == pytest.approx(row["cost"], rel=1e-12)
     assert row["cost"] < data["history_cost"][0]
+    assert "\n    0  " in out  # the table starts at iteration 0 (the initial cost)
+
+    # The same motion through `solve`: registry name, keyframe names, the case's spline.
+    other = tmp_path / "solve"
+    assert cli.main(["solve", "two_link", "--start", "start", "--goal", "goal", "--duration", "1",
+                     "--control-points", "9", "--method", "newton", "--no-figures", "--out", other]) == 0
+    solved = json.loads((other / "summary.json").read_text())
+    assert solved["start"] == [-np.pi / 2, 0.0] and solved["goal"] == [np.pi / 2, 0.0]
+    assert solved["methods"]["newton"]["cost"] == pytest.approx(row["cost"], rel=1e-12)
+    np.testing.assert_array_equal(np.load(other / "newton.npz")["params"], data["params"])
 
 
 def test_list_names_the_case_studies(capsys):
@@ -44,3 +55,27 @@ def test_unknown_case_is_a_clear_error(tmp_path):
         cli.main(["run", "no_such_case", "--out", tmp_path])
     assert "unknown case 'no_such_case'" in str(e.value)
     assert "two_link" in str(e.value)  # it says what is available
+
+
+def test_robots_lists_the_registry(capsys):
+    assert cli.main(["robots"]) == 0
+    out = capsys.readouterr().out
+    assert "panda" in out and "ur5" in out and "two_link" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["solve", "no_such_robot", "--start", "0 0", "--goal", "0 0", "--duration", "1"],
+     "MODEL 'no_such_robot' is neither a robot of the registry"),
+    (["solve", "two_link", "--start", "0", "--goal", "0 0", "--duration", "1"],
+     "--start: expected 2 numbers (shoulder, elbow), got 1"),
+    (["solve", "two_link", "--start", "home", "--goal", "0 0", "--duration", "1"],
+     "--start: 'home' is neither 2 numbers nor a keyframe (keyframes: start, goal; or 'zero')"),
+    (["solve", "two_link", "--start", "zero", "--goal", "goal", "--duration", "-1"],
+     "--duration must be > 0, got -1.0"),
+    (["solve", "two_link", "--start", "zero", "--goal", "goal", "--duration", "1", "--control-points", "3"],
+     "num_control_points"),
+], ids=["unknown_model", "count", "keyframe", "duration", "control_points"])
+def test_solve_bad_arguments_are_clear_errors(tmp_path, argv, message):
+    with pytest.raises(SystemExit) as e:
+        cli.main([*argv, "--out", tmp_path])
+    assert message in str(e.value)

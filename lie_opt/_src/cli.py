@@ -1,12 +1,18 @@
-"""The ``lie-opt`` command (also ``python -m lie_opt``): run the paper's case studies.
+"""The ``lie-opt`` command (also ``python -m lie_opt``): the paper's case studies, and motions
+of any model.
 
-    lie-opt list
+    lie-opt list                 the case studies
+    lie-opt robots               the offline robot registry (lie_opt.robots)
     lie-opt run CASE [--method newton|bfgs|steepest_descent|all] [--derivatives analytic|autodiff]
                      [--max-iter N] [--out DIR] [--no-figures]
+    lie-opt solve MODEL --start Q --goal Q --duration T [--control-points K] [--no-limits] [...]
 
 ``run`` builds the case's :class:`~lie_opt.MinEffortProblem` from
-:func:`lie_opt.models.case_study`, solves it with each method (printing a per-iteration table),
-prints a summary and writes into ``--out`` (default ``results/CASE``):
+:func:`lie_opt.models.case_study`; ``solve`` builds one from MODEL (a registry name, an MJCF or
+a URDF path), start and goal (numbers, a keyframe name or "zero") and a duration, with the
+model's joint ranges as soft limits unless ``--no-limits``. Both solve with each method (printing
+a per-iteration table), print a summary and write into ``--out`` (default ``results/CASE`` or
+``results/MODEL``):
 
     METHOD.npz              params, times, q, qd, qdd, tau, q_all (every joint; closed chains),
                             history_cost, history_grad_norm, history_step (iterations 0..k),
@@ -73,6 +79,16 @@ def _cmd_list(args) -> int:
     return 0
 
 
+def _cmd_robots(args) -> int:
+    from . import robots
+
+    here = set(robots.robot_names())
+    for name, r in robots.ROBOTS.items():
+        where = str(robots.robot_path(name)) if name in here else f"not installed (pip install {r.package})"
+        print(f"{name:16s} {r.format:4s} {r.description}; {where}")
+    return 0
+
+
 def _run_one(problem, method, derivatives, max_iter, repeats=3):
     """Solve once with the iteration table (compilation included), then time ``repeats`` more
     solves of the same compiled program. Returns (result, first-solve seconds, best seconds)."""
@@ -111,19 +127,100 @@ def _save_npz(path, res, T, num=201):
 
 
 def _cmd_run(args) -> int:
+    from .problem import MinEffortProblem
+
+    case = _load_case(args.case)
+    problem = MinEffortProblem(case["model"], case["start"], case["goal"], case["duration"],
+                               int(case["num_control_points"]), **case["closed_kwargs"])
+    return _solve_and_save(args.case, problem, args, dict(case=args.case))
+
+
+def _load_model(spec: str):
+    """A registry name (``lie_opt.robots``) or a path to an MJCF (.xml) or URDF (.urdf) file."""
+    from . import robots
+    from .mjcf import load_mjcf, load_urdf
+
+    if spec in robots.ROBOTS:
+        return robots.load(spec)
+    if os.path.isfile(spec):
+        return load_urdf(spec) if spec.lower().endswith(".urdf") else load_mjcf(spec)
+    raise SystemExit(f"lie-opt: MODEL {spec!r} is neither a robot of the registry "
+                     f"({', '.join(robots.robot_names())}) nor an MJCF/URDF file")
+
+
+def _coordinates(model, names: tuple[str, ...], value: str, what: str):
+    """The coordinates ``names`` from ``value``: numbers (comma or space separated), "zero", or
+    the name of one of the model's MuJoCo keyframes."""
+    import numpy as np
+
+    text = value.replace(",", " ").split()
+    try:
+        numbers = np.array([float(v) for v in text])
+    except ValueError:
+        numbers = None
+    if numbers is not None:
+        if numbers.shape != (len(names),):
+            raise SystemExit(f"lie-opt: {what}: expected {len(names)} numbers ({', '.join(names)}), "
+                             f"got {numbers.size}")
+        return numbers
+    if value == "zero":
+        return np.zeros(len(names))
+    keys = {}
+    if model.source is not None:
+        import mujoco
+
+        mj = model.source.mjmodel()
+        keys = {mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_KEY, k): mj.key_qpos[k] for k in range(mj.nkey)}
+    if value not in keys:
+        raise SystemExit(f"lie-opt: {what}: {value!r} is neither {len(names)} numbers nor a keyframe "
+                         f"(keyframes: {', '.join(k for k in keys if k) or 'none'}; or 'zero')")
+    return np.array([keys[value][model.joint_index(j)] for j in names])
+
+
+def _cmd_solve(args) -> int:
     import numpy as np
 
     from .problem import MinEffortProblem
+
+    model = _load_model(args.model)
+    if not args.duration > 0:
+        raise SystemExit(f"lie-opt: --duration must be > 0, got {args.duration}")
+    limited = bool(np.any(np.isfinite(np.asarray(model.joint_range))))
+    names = _coordinate_names(model)
+    start = _coordinates(model, names, args.start, "--start")
+    goal = _coordinates(model, names, args.goal, "--goal")
+    try:
+        problem = MinEffortProblem(model, start, goal, args.duration, args.control_points,
+                                   joint_limits=limited and not args.no_limits)
+    except ValueError as e:
+        raise SystemExit(f"lie-opt: {e}") from None
+    label = os.path.splitext(os.path.basename(args.model))[0]
+    return _solve_and_save(label, problem, args, dict(
+        model=args.model, start=start.tolist(), goal=goal.tolist(),
+        joint_limits=limited and not args.no_limits))
+
+
+def _coordinate_names(model) -> tuple[str, ...]:
+    """The optimized coordinates: every joint, or a closed chain's independent joints."""
+    from .closed_dynamics import ClosedChainDynamics
+    from .tree_dynamics import TreeDynamics
+
+    return (ClosedChainDynamics(model) if model.is_closed else TreeDynamics(model)).coordinate_names
+
+
+def _solve_and_save(label: str, problem, args, info: dict) -> int:
+    """Solve ``problem`` with ``args.method`` (or all), print the summary, write npz, json and
+    figures into ``args.out`` (default results/LABEL); 0 if every cost is finite."""
+    import numpy as np
+
     from .status import Status
 
-    case = _load_case(args.case)
     methods = METHODS if args.method == "all" else (args.method,)
-    problem = MinEffortProblem(case["model"], case["start"], case["goal"], case["duration"],
-                               int(case["num_control_points"]), **case["closed_kwargs"])
-    out = os.path.join("results", args.case) if args.out is None else os.fspath(args.out)
+    out = os.path.join("results", label) if args.out is None else os.fspath(args.out)
     os.makedirs(out, exist_ok=True)
-    print(f"case {args.case}: {case['model']!r}, {problem.num_coordinates} coordinates, "
-          f"{problem.num_params} parameters, T = {float(case['duration']):g} s; output in {out}")
+    T = float(problem.duration)
+    print(f"{label}: {problem.dynamics.model!r}, {problem.num_coordinates} coordinates, "
+          f"{problem.num_params} parameters, T = {T:g} s; output in {out}")
 
     results, rows = {}, {}
     for method in methods:
@@ -148,32 +245,10 @@ def _cmd_run(args) -> int:
 
     converged = [m for m in methods if rows[m]["converged"]]
     best = min(converged or methods, key=lambda m: rows[m]["cost"])
-    figures = {}
-    if not args.no_figures:
-        from . import plot
-
-        for method, r in results.items():
-            title = (f"{args.case}, {method}: cost {float(r.cost):.6g} "
-                     f"({rows[method]['status'].lower()}; dashed: initial guess)")
-            figures[f"{method}_trajectory"] = plot.save(
-                plot.trajectory_figure(r, title=title),
-                os.path.join(out, f"{method}_trajectory.png"))
-        if len(results) > 1:
-            figures["convergence"] = plot.save(
-                plot.convergence_figure(results, title=f"{args.case}: convergence"),
-                os.path.join(out, "convergence.png"))
-        figures["motion"] = plot.save(
-            plot.motion_figure(results[best], title=f"{args.case}, {best}: optimum (blue) vs "
-                                                    "initial guess (grey)"),
-            os.path.join(out, "motion.png"))
-        figures["animation"] = plot.animate(
-            results[best], os.path.join(out, "motion.gif"),
-            title=f"{args.case}, {best} (blue) vs initial guess (grey)")
-        print("figures: " + ", ".join(sorted(os.path.basename(v) for v in figures.values())))
-
+    figures = {} if args.no_figures else _figures(label, results, rows, best, out)
     summary = dict(
-        case=args.case, duration=float(case["duration"]),
-        num_control_points=int(case["num_control_points"]), num_params=problem.num_params,
+        **info, duration=T, num_control_points=int(problem.spline.num_control_points),
+        num_params=problem.num_params,
         # Every method starts from the straight-line guess: history[0] is its cost.
         initial_cost=float(results[best].history.cost[0]), best_method=best, methods=rows,
         files=dict(npz={m: f"{m}.npz" for m in methods},
@@ -184,6 +259,29 @@ def _cmd_run(args) -> int:
         json.dump(summary, f, indent=2)
     print(f"wrote {out}/summary.json and " + ", ".join(f"{m}.npz" for m in methods))
     return 0 if all(np.isfinite(row["cost"]) for row in rows.values()) else 1
+
+
+def _figures(label: str, results: dict, rows: dict, best: str, out: str) -> dict:
+    """The PNG and GIF figures of ``results`` in ``out``: {name: path}."""
+    from . import plot
+
+    figures = {}
+    for method, r in results.items():
+        title = (f"{label}, {method}: cost {float(r.cost):.6g} "
+                 f"({rows[method]['status'].lower()}; dashed: initial guess)")
+        figures[f"{method}_trajectory"] = plot.save(
+            plot.trajectory_figure(r, title=title), os.path.join(out, f"{method}_trajectory.png"))
+    if len(results) > 1:
+        figures["convergence"] = plot.save(
+            plot.convergence_figure(results, title=f"{label}: convergence"),
+            os.path.join(out, "convergence.png"))
+    figures["motion"] = plot.save(
+        plot.motion_figure(results[best], title=f"{label}, {best}: optimum (blue) vs initial guess (grey)"),
+        os.path.join(out, "motion.png"))
+    figures["animation"] = plot.animate(
+        results[best], os.path.join(out, "motion.gif"), title=f"{label}, {best} (blue) vs initial guess (grey)")
+    print("figures: " + ", ".join(sorted(os.path.basename(v) for v in figures.values())))
+    return figures
 
 
 # ----------------------------------------------------------------------------- entry point
@@ -199,18 +297,30 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("list", help="list the case studies", formatter_class=fmt)
     r = sub.add_parser("run", help="solve a case study, save results and figures", formatter_class=fmt)
     r.add_argument("case", help="a case study name (see `lie-opt list`)")
-    r.add_argument("--method", choices=METHODS + ("all",), default="all",
-                   help="optimizer, or all three (default; draws the convergence figure)")
-    r.add_argument("--derivatives", choices=("analytic", "autodiff"), default="analytic",
-                   help="torque derivatives: recursive analytic passes or JAX autodiff")
-    r.add_argument("--max-iter", type=int, default=None,
-                   help="iteration limit for every method (default: newton 200, bfgs 200, "
-                        "steepest_descent 300)")
-    r.add_argument("--out", default=None, help="output directory (default results/CASE)")
-    r.add_argument("--no-figures", action="store_true", help="skip the PNG and GIF figures")
-    r.add_argument("--no-cache", action="store_true",
-                   help="do not use the persistent compilation cache ($LIE_OPT_CACHE_DIR, else "
-                        "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")
+    v = sub.add_parser("solve", formatter_class=fmt,
+                       help="solve a motion of any model (a registry robot, an MJCF or a URDF file)")
+    v.add_argument("model", help="a robot name (see `lie-opt robots`) or an MJCF (.xml) / URDF (.urdf) path")
+    v.add_argument("--start", required=True,
+                   help="start coordinates: numbers (comma or space separated), a keyframe name, or 'zero'")
+    v.add_argument("--goal", required=True, help="goal coordinates, as --start")
+    v.add_argument("--duration", type=float, required=True, help="motion duration in seconds")
+    v.add_argument("--control-points", type=int, default=8, help="B-spline control points per coordinate")
+    v.add_argument("--no-limits", action="store_true",
+                   help="ignore the model's joint ranges (by default a soft penalty keeps declared ranges)")
+    for c in (r, v):
+        c.add_argument("--method", choices=METHODS + ("all",), default="all",
+                       help="optimizer, or all three (draws the convergence figure)")
+        c.add_argument("--derivatives", choices=("analytic", "autodiff"), default="analytic",
+                       help="torque derivatives: recursive analytic passes or JAX autodiff")
+        c.add_argument("--max-iter", type=int, default=None,
+                       help="iteration limit for every method (None: newton 200, bfgs 200, "
+                            "steepest_descent 300)")
+        c.add_argument("--out", default=None, help="output directory (None: results/CASE or results/MODEL)")
+        c.add_argument("--no-figures", action="store_true", help="skip the PNG and GIF figures")
+        c.add_argument("--no-cache", action="store_true",
+                       help="do not use the persistent compilation cache ($LIE_OPT_CACHE_DIR, else "
+                            "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")
+    sub.add_parser("robots", help="list the robots of the offline registry", formatter_class=fmt)
     return p
 
 
@@ -223,6 +333,8 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "list":
         return _cmd_list(args)
+    if args.command == "robots":
+        return _cmd_robots(args)
     if args.max_iter is not None and args.max_iter < 1:
         raise SystemExit(f"lie-opt: --max-iter must be >= 1, got {args.max_iter}")
     if not args.no_cache:
@@ -231,7 +343,7 @@ def main(argv=None) -> int:
         folder = enable_compilation_cache()
         if folder is not None:
             print(f"compilation cache: {folder}")
-    return _cmd_run(args)
+    return _cmd_run(args) if args.command == "run" else _cmd_solve(args)
 
 
 if __name__ == "__main__":  # pragma: no cover
