@@ -2,7 +2,7 @@
 optimization in JAX (Lee, Kim, Park, Kim, Bobrow, IEEE T-RO 2005).
 
 The implementation lives in ``lie_opt._src``; this module and the public submodules
-(``lie``, ``closed``, ``spline``, ``autodiff``, ``optimize``, ``models``, ``robots``, ``plot``) re-export
+(``lie``, ``closed``, ``spline``, ``autodiff``, ``optimize``, ``models``, ``robots``, ``plot``, ``render``) re-export
 what users may rely on.
 """
 
@@ -38,6 +38,8 @@ from lie_opt._src.model import LoopClosure as LoopClosure
 from lie_opt._src.model import Model as Model
 from lie_opt._src.problem import CostTerm as CostTerm
 from lie_opt._src.problem import MinEffortProblem as MinEffortProblem
+from lie_opt._src.replay import Replay as Replay
+from lie_opt._src.replay import replay as replay
 from lie_opt._src.solvers import History as History
 from lie_opt._src.solvers import Result as Result
 from lie_opt._src.solvers import SolveError as SolveError
@@ -51,9 +53,9 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name: str):
-    # Figures need matplotlib, which is slow to import: load lie_opt.plot on first use.
-    if name == "plot":
+    # Figures need matplotlib (slow to import), rendering an OpenGL context: load on first use.
+    if name in ("plot", "render"):
         import importlib
 
-        return importlib.import_module("lie_opt.plot")
+        return importlib.import_module(f"lie_opt.{name}")
     raise AttributeError(f"module 'lie_opt' has no attribute {name!r}")

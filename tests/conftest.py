@@ -11,6 +11,8 @@ import os
 
 # The suite compiles from scratch: no persistent cache (the CLI would otherwise turn one on).
 os.environ.setdefault("LIE_OPT_NO_CACHE", "1")
+# Rendering tests run headless: MuJoCo's EGL backend (GPU or Mesa), chosen before mujoco loads.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 if os.environ.get("LIE_OPT_TEST_XLA_OPT") != "1":
     flags = os.environ.get("XLA_FLAGS", "")

@@ -16,7 +16,8 @@ def test_run_two_link_newton_writes_results(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "iter" in out and "|grad|" in out  # the per-iteration table was printed
 
-    for name in ("newton.npz", "summary.json", "newton_trajectory.png", "motion.png", "motion.gif"):
+    for name in ("newton.npz", "summary.json", "newton_trajectory.png", "motion.png", "motion.gif",
+                 "rendered.mp4", "rendered.gif"):
         assert (tmp_path / name).stat().st_size > 0, name
     summary = json.loads((tmp_path / "summary.json").read_text())
     row = summary["methods"]["newton"]

@@ -151,6 +151,17 @@ MUTATIONS: dict[str, Mutation] = {
         "T[:3, :3] = np.array([[cy * cp,",
         "T[:3, :3] = np.eye(3) + 0 * np.array([[cy * cp,",
         (T + "test_robots.py",)),
+    # --- replay and rendering
+    "replay_rk4_weights": Mutation(  # RK4 with the midpoint stages weighted 1 instead of 2
+        S + "replay.py",
+        "q + dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)",
+        "q + dt / 6 * (k1q + k2q + 3 * k3q + k4q)",
+        (T + "test_replay.py",)),
+    "render_no_ghost": Mutation(  # the initial guess's geoms never added to the scene
+        S + "render.py",
+        "            if len(datas) > 1:",
+        "            if len(datas) > 9:",
+        (T + "test_render.py",)),
 }
 
 

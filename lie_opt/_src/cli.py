@@ -20,7 +20,9 @@ a per-iteration table), print a summary and write into ``--out`` (default ``resu
     summary.json            per method: iterations, status, cost, |grad|, timings; the machine
     METHOD_trajectory.png   joint values and torques over time (dashed: the initial guess)
     convergence.png         |grad J| and J - J* per iteration (when several methods ran)
-    motion.png, motion.gif  the best method's motion over the initial guess's
+    motion.png, motion.gif  the best method's motion over the initial guess's (stick figures)
+    rendered.mp4, .gif      the same, rendered by MuJoCo (headless: MUJOCO_GL=egl by default
+                            when there is no display)
 
 Timing: each method is solved once with ``verbose=True`` (the iteration table; "1st solve" in
 the summary, compilation included), then three more times with the same compiled program:
@@ -261,6 +263,24 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
     return 0 if all(np.isfinite(row["cost"]) for row in rows.values()) else 1
 
 
+def _rendered(result, out: str) -> dict:
+    """MuJoCo renderings of the motion (optimum solid, initial guess as a ghost) as MP4 and GIF;
+    {} with a note when this machine has no OpenGL context or no video encoder."""
+    from . import render
+
+    try:
+        frames = render.render_frames(result, num_frames=max(2, int(round(result.duration() * 30)) + 1))
+    except Exception as e:  # noqa: BLE001 - a figure, not the result: say why and go on
+        print(f"rendering skipped: {type(e).__name__}: {e}")
+        return {}
+    files = {"rendered_gif": render.write_video(frames[:, ::2, ::2], os.path.join(out, "rendered.gif"), fps=30)}
+    try:
+        files["rendered_mp4"] = render.write_video(frames, os.path.join(out, "rendered.mp4"), fps=30)
+    except ValueError as e:  # PyAV missing
+        print(f"MP4 skipped: {e}")
+    return files
+
+
 def _figures(label: str, results: dict, rows: dict, best: str, out: str) -> dict:
     """The PNG and GIF figures of ``results`` in ``out``: {name: path}."""
     from . import plot
@@ -280,6 +300,7 @@ def _figures(label: str, results: dict, rows: dict, best: str, out: str) -> dict
         os.path.join(out, "motion.png"))
     figures["animation"] = plot.animate(
         results[best], os.path.join(out, "motion.gif"), title=f"{label}, {best} (blue) vs initial guess (grey)")
+    figures.update(_rendered(results[best], out))
     print("figures: " + ", ".join(sorted(os.path.basename(v) for v in figures.values())))
     return figures
 
@@ -329,6 +350,8 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)  # float64 throughout
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering (before mujoco loads)
     argv = sys.argv[1:] if argv is None else [os.fspath(a) for a in argv]
     args = _parser().parse_args(argv)
     if args.command == "list":

@@ -34,6 +34,7 @@ from matplotlib.figure import Figure
 from . import lie
 from .dynamics import body_poses
 from .model import Model
+from .solvers import _comparison_params
 
 __all__ = [
     "trajectory_figure",
@@ -58,20 +59,6 @@ _INIT = dict(color="0.55", lw=1.4, alpha=0.8, ls="--")
 
 
 # ----------------------------------------------------------------------------- results
-def _initial_params(result, initial):
-    """theta of the comparison motion: the problem's straight-line guess, given params, or None."""
-    if initial is None or initial is False:
-        return None
-    if initial is True:
-        return result.problem.initial_guess()
-    theta = jnp.asarray(initial)
-    if theta.shape != result.params.shape:
-        raise ValueError(
-            f"initial: expected params of shape {result.params.shape}, got {theta.shape}"
-        )
-    return theta
-
-
 _poses = jax.jit(jax.vmap(body_poses, in_axes=(None, 0)))
 
 
@@ -91,7 +78,7 @@ def trajectory_figure(
     T = r.duration()
     t = np.linspace(0.0, T, num)
     opt = r.problem.sample(r.params, t)
-    theta0 = _initial_params(r, initial)
+    theta0 = _comparison_params(r, initial)
     ini = None if theta0 is None else r.problem.sample(theta0, t)
 
     qnames = r.problem.dynamics.coordinate_names
@@ -293,7 +280,7 @@ def _frames(result, num_frames, initial):
     model = result.problem.dynamics.model
     skel = skeleton(model)
     opt = stick_figure_points(model, result.problem.sample(result.params, t)["q_all"], skel)
-    theta0 = _initial_params(result, initial)
+    theta0 = _comparison_params(result, initial)
     ini = None
     if theta0 is not None:
         ini = stick_figure_points(model, result.problem.sample(theta0, t)["q_all"], skel)

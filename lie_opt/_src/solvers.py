@@ -104,6 +104,20 @@ class Result:
         return Status(int(self.member().status)).message
 
 
+def _comparison_params(result: "Result", initial) -> Array | None:
+    """theta of the comparison motion: the problem's straight-line guess, given params, or None."""
+    if initial is None or initial is False:
+        return None
+    if initial is True:
+        return result.problem.initial_guess()
+    theta = jnp.asarray(initial)
+    if theta.shape != result.params.shape:
+        raise ValueError(
+            f"initial: expected params of shape {result.params.shape}, got {theta.shape}"
+        )
+    return theta
+
+
 class SolveError(RuntimeError):
     """Raised by an eager :func:`solve` with ``throw=True`` when the solve did not converge."""
 
