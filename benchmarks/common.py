@@ -229,9 +229,10 @@ def build(name: str):
 
 
 def _to_plain(obj) -> dict:  # a Model or LoopClosure as numpy arrays and Python values
+    # (without the MuJoCo source: the store serves machines without mujoco)
     return {f.name: [_to_plain(lp) for lp in getattr(obj, f.name)] if f.name == "loops" else
             getattr(obj, f.name) if f.metadata.get("static") else np.asarray(getattr(obj, f.name))
-            for f in dataclasses.fields(obj)}
+            for f in dataclasses.fields(obj) if f.name != "source"}
 
 
 def _from_plain(d: dict):

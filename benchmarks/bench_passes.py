@@ -1,0 +1,81 @@
+"""States per second of the per-state passes (inverse dynamics, first derivatives, contracted
+Hessian) at a large batch, with XLA's own count of FLOPs and bytes per state, so that each rate
+can be set against the device's FLOP and memory-bandwidth limits.
+
+    python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
+           [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
+
+Each pass is jit(vmap(pass)) over ``batch`` random states (|q|, |qd|, |qdd| <= 1); time is the
+median of repeated calls after compilation; FLOPs and bytes come from the compiled program's
+``cost_analysis()`` divided by the batch (XLA's estimate: elementwise ops count one FLOP each,
+bytes are every operand's and result's size, so fused intermediates do not count).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks import common  # noqa: E402
+
+PASSES = ("id", "first", "contracted")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
+    ap.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    ap.add_argument("--batch", type=int, default=65536)
+    ap.add_argument("--models", nargs="+", default=["random_chain_2", "random_chain_7", "random_chain_14",
+                                                     "random_chain_28", "random_chain_64"])
+    ap.add_argument("--store", default=None, help="an export-models folder (machines without mujoco)")
+    args = ap.parse_args(argv)
+    jax = common.setup_jax(args.device, args.dtype)
+    import jax.numpy as jnp
+    import numpy as np
+
+    import lie_opt
+
+    store = common.ModelStore(args.store)
+    rows = []
+    for name in args.models:
+        model = store.get(name)
+        n = model.n
+        fns = {
+            "id": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics(model, q, qd, qdd),
+            "first": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_derivatives(model, q, qd, qdd),
+            "contracted": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_contracted_hessian(model, q, qd, qdd, lam),
+        }
+        X = [jnp.asarray(a) for a in np.random.default_rng(0).uniform(-1, 1, (4, args.batch, n))]
+        for quantity in PASSES:
+            f = jax.jit(jax.vmap(fns[quantity]))
+            t0 = time.perf_counter()
+            compiled = f.lower(*X).compile()
+            compile_s = time.perf_counter() - t0
+            cost = compiled.cost_analysis()
+            cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+            t = common.time_fn(compiled, *X, repeats=7, budget_s=20.0)
+            sec = t["run"]["median"]
+            flops = float(cost.get("flops", float("nan"))) / args.batch
+            nbytes = float(cost.get("bytes accessed", float("nan"))) / args.batch
+            row = dict(model=name, n=n, quantity=quantity, batch=args.batch, dtype=args.dtype,
+                       platform=jax.devices()[0].platform, device=str(jax.devices()[0].device_kind),
+                       compile_s=round(compile_s, 2), time_per_call_s=sec, states_per_s=args.batch / sec,
+                       flops_per_state=flops, bytes_per_state=nbytes,
+                       achieved_gflops=flops * args.batch / sec / 1e9, achieved_gbytes_s=nbytes * args.batch / sec / 1e9)
+            rows.append(row)
+            print(f"{name:16s} {quantity:10s} {args.dtype} B={args.batch}: {args.batch / sec:.3e} states/s, "
+                  f"{flops:.3g} FLOP and {nbytes:.3g} B per state -> {row['achieved_gflops']:.1f} GFLOP/s, "
+                  f"{row['achieved_gbytes_s']:.1f} GB/s (compile {compile_s:.1f} s)", flush=True)
+    common.write_json(args.out, dict(command=" ".join(sys.argv), machine=common.machine(), rows=rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
