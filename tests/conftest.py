@@ -8,9 +8,15 @@ solve with it. Set LIE_OPT_TEST_XLA_OPT=1 to run the whole suite with the defaul
 """
 
 import os
+import shutil
+import tempfile
 
-# The suite compiles from scratch: no persistent cache (the CLI would otherwise turn one on).
-os.environ.setdefault("LIE_OPT_NO_CACHE", "1")
+# One persistent compilation cache per test run, shared by the xdist workers (they inherit the
+# variable from the controller, which loads this file first) and removed at the end: a program
+# that two workers (or two tests, e.g. an eager and a jitted solve) need compiles once, and the
+# user's own cache is never touched. LIE_OPT_NO_CACHE=1 turns it off.
+if "LIE_OPT_CACHE_DIR" not in os.environ:
+    os.environ["LIE_OPT_CACHE_DIR"] = tempfile.mkdtemp(prefix="lie_opt_test_cache_")
 # Rendering tests run headless: MuJoCo's EGL backend (GPU or Mesa), chosen before mujoco loads.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -22,6 +28,10 @@ if os.environ.get("LIE_OPT_TEST_XLA_OPT") != "1":
 import jax  # noqa: E402  (after XLA_FLAGS)
 
 jax.config.update("jax_enable_x64", True)
+
+import lie_opt  # noqa: E402
+
+lie_opt.enable_compilation_cache()
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -80,3 +90,9 @@ def arm():
 
     return models.closed_chain()
 
+
+def pytest_sessionfinish(session):
+    if not hasattr(session.config, "workerinput"):  # the controller (or a run without xdist)
+        folder = os.environ.get("LIE_OPT_CACHE_DIR", "")
+        if os.path.basename(folder).startswith("lie_opt_test_cache_"):
+            shutil.rmtree(folder, ignore_errors=True)

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 import lie_opt
-from lie_opt._src.render import _GHOST_RGBA
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +41,6 @@ def test_ghost_of_the_initial_guess_is_drawn(newton_solution, frames):
     solo = lie_opt.render.render_frames(newton_solution, num_frames=6, width=160, height=120, initial=False)
     # Mid-motion the straight-line guess is elsewhere: the overlay adds pixels of the ghost.
     assert _robot_mask(frames)[3].sum() > _robot_mask(solo)[3].sum() + 20
-    assert _GHOST_RGBA[3] < 1
 
 
 def test_gif_and_mp4_round_trip(frames, tmp_path):

@@ -131,6 +131,19 @@ def from_mujoco(mj, *, actuated: Sequence[str] | None = None, ignore_friction: b
     )
 
 
+def result_mjmodel(result, purpose: str):
+    """A fresh ``mujoco.MjModel`` of the model a solve's result was computed on (its
+    ``Model.source``); ValueError naming ``result`` for a model built by hand."""
+    model = result.problem.dynamics.model
+    if model.source is None:
+        raise ValueError(f"result: its model was built by hand (Model.source is None); {purpose} "
+                         "needs a model loaded from MJCF, URDF or a mujoco.MjModel")
+    mj = model.source.mjmodel()
+    if mj.nq != model.n or mj.nv != model.n:
+        raise ValueError(f"result: the MuJoCo model has nq = {mj.nq}, the model {model.n} joints")
+    return mj
+
+
 # ----------------------------------------------------------------------------- pieces
 def _pose(pos, quat) -> np.ndarray:
     T = np.eye(4)

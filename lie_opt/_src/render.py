@@ -13,22 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .mjcf import result_mjmodel
 from .solvers import Result, _comparison_params
 
 __all__ = ["render_frames", "write_video", "render"]
 
 _GHOST_RGBA = (0.45, 0.47, 0.5, 0.35)  # the initial guess: translucent grey
-
-
-def _mujoco_model(result: Result):
-    model = result.problem.dynamics.model
-    if model.source is None:
-        raise ValueError("result: its model was built by hand (Model.source is None); rendering "
-                         "needs a model loaded from MJCF, URDF or a mujoco.MjModel")
-    mj = model.source.mjmodel()
-    if mj.nq != model.n:
-        raise ValueError(f"result: the MuJoCo model has nq = {mj.nq}, the model {model.n} joints")
-    return mj
 
 
 def _camera(mujoco, mj, datas, qs, fovy: float):
@@ -74,7 +64,7 @@ def render_frames(
     if num_frames < 1 or width < 16 or height < 16:
         raise ValueError(f"num_frames, width, height: expected >= 1, 16, 16, got "
                          f"{num_frames}, {width}, {height}")
-    mj = _mujoco_model(r)
+    mj = result_mjmodel(r, "rendering")
     mj.vis.global_.offwidth = max(int(mj.vis.global_.offwidth), width)
     mj.vis.global_.offheight = max(int(mj.vis.global_.offheight), height)
     t = np.linspace(0.0, r.duration(), num_frames)

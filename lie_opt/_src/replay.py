@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .dynamics import inverse_dynamics
+from .mjcf import result_mjmodel
 from .solvers import Result
 
 __all__ = ["Replay", "replay"]
@@ -48,13 +49,7 @@ class Replay(NamedTuple):
 def _sim_model(result: Result):
     import mujoco
 
-    model = result.problem.dynamics.model
-    if model.source is None:
-        raise ValueError("result: its model was built by hand (Model.source is None); replay "
-                         "needs a model loaded from MJCF, URDF or a mujoco.MjModel")
-    mj = model.source.mjmodel()
-    if mj.nq != model.n or mj.nv != model.n:
-        raise ValueError(f"result: the MuJoCo model has nq = {mj.nq}, the model {model.n} joints")
+    mj = result_mjmodel(result, "replay")
     off = mujoco.mjtDisableBit
     mj.opt.disableflags |= int(off.mjDSBL_CONTACT) | int(off.mjDSBL_LIMIT) | int(off.mjDSBL_ACTUATION)
     return mj
