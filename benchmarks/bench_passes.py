@@ -56,11 +56,18 @@ def main(argv=None) -> int:
         for quantity in PASSES:
             f = jax.jit(jax.vmap(fns[quantity]))
             t0 = time.perf_counter()
-            compiled = f.lower(*X).compile()
-            compile_s = time.perf_counter() - t0
+            try:
+                compiled = f.lower(*X).compile()
+                compile_s = time.perf_counter() - t0
+                t = common.time_fn(compiled, *X, repeats=7, budget_s=20.0)
+            except jax.errors.JaxRuntimeError as e:  # e.g. out of device memory at this batch
+                rows.append(dict(model=name, n=n, quantity=quantity, batch=args.batch, dtype=args.dtype,
+                                 error=str(e).splitlines()[0][:300]))
+                print(f"{name:16s} {quantity:10s} {args.dtype} B={args.batch}: skipped ({rows[-1]['error']})")
+                common.write_json(args.out, dict(command=" ".join(sys.argv), machine=common.machine(), rows=rows))
+                continue
             cost = compiled.cost_analysis()
             cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-            t = common.time_fn(compiled, *X, repeats=7, budget_s=20.0)
             sec = t["run"]["median"]
             flops = float(cost.get("flops", float("nan"))) / args.batch
             nbytes = float(cost.get("bytes accessed", float("nan"))) / args.batch
@@ -73,7 +80,7 @@ def main(argv=None) -> int:
             print(f"{name:16s} {quantity:10s} {args.dtype} B={args.batch}: {args.batch / sec:.3e} states/s, "
                   f"{flops:.3g} FLOP and {nbytes:.3g} B per state -> {row['achieved_gflops']:.1f} GFLOP/s, "
                   f"{row['achieved_gbytes_s']:.1f} GB/s (compile {compile_s:.1f} s)", flush=True)
-    common.write_json(args.out, dict(command=" ".join(sys.argv), machine=common.machine(), rows=rows))
+            common.write_json(args.out, dict(command=" ".join(sys.argv), machine=common.machine(), rows=rows))
     return 0
 
 

@@ -7,7 +7,8 @@ steps, open loop), plus MuJoCo renderings of chosen robots' optima.
     python benchmarks/bench_robots.py --out benchmarks/results/robots_cpu [--render panda rower]
                                       [--only NAME ...]
 
-Writes OUT/robots.json, OUT/robots.md (the README's table) and OUT/NAME.mp4 / NAME.gif.
+Writes OUT/robots.json, OUT/robots.md (the README's table) and OUT/NAME.mp4 / NAME.gif; with
+``--only`` the rows re-run replace their earlier ones in OUT/robots.json.
 """
 
 from __future__ import annotations
@@ -110,7 +111,13 @@ def main(argv=None) -> int:
         print(json.dumps(row), flush=True)
     meta = dict(command=" ".join([os.path.basename(sys.executable), *sys.argv]), machine=lie_opt.machine_info(),
                 when=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()))
-    (args.out / "robots.json").write_text(json.dumps(dict(meta=meta, robots=rows), indent=2))
+    old = args.out / "robots.json"
+    if args.only and old.is_file():  # re-run rows replace their old ones; the rest are kept
+        done = {r["robot"]: r for r in json.loads(old.read_text())["robots"]}
+        done.update({r["robot"]: dict(r, when=meta["when"]) for r in rows})
+        rows = [done[name] for name in lie_opt.robots.list() if name in done]
+        meta["command"] += " (merged into the earlier rows)"
+    old.write_text(json.dumps(dict(meta=meta, robots=rows), indent=2))
     lines = ["| robot | format | joints | load | ID and M vs Pinocchio | Newton solve | iterations | first solve (compile incl.) | solve | MuJoCo replay error |",
              "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |"]
     for r in rows:

@@ -126,6 +126,8 @@ def test_friction_is_refused_unless_set_aside_with_a_warning_per_joint():
         model = lie_opt.load_urdf(path, ignore_friction=True)
     ignored = [str(w.message) for w in record if "frictionloss" in str(w.message)]
     assert len(ignored) == model.n and all("ignored (ignore_friction=True)" in m for m in ignored)
+    # Replay and rendering simulate what the model models: the source has no friction either.
+    assert not model.source.mjmodel().dof_frictionloss.any()
 
 
 def test_mujoco_source_round_trips_and_keys_jit_caches_by_content():

@@ -272,6 +272,7 @@ def test_batch_of_two_link_pairs_matches_solo_solves(lift, B):
         solo = lie_opt.solve(lift.with_boundary(starts[i], goals[i]), max_iter=60, throw=False)
         assert int(solo.status) == int(res.status[i])
         assert_close(res.params[i], solo.params, "batch_vs_solo", f"member {i}")
+        assert_close(res.cost[i] / solo.cost, 1.0, "batch_vs_solo_cost", f"member {i}: cost")
 
 
 @pytest.mark.parametrize("B", [16, pytest.param(256, marks=pytest.mark.slow)])
@@ -288,6 +289,7 @@ def test_batch_of_seven_joint_pairs(B):
         solo = lie_opt.solve(p.with_boundary(starts[i], goals[i]), max_iter=40, throw=False)
         assert int(solo.status) == int(res.status[i])
         assert_close(res.params[i], solo.params, "batch_vs_solo", f"member {i}")
+        assert_close(res.cost[i] / solo.cost, 1.0, "batch_vs_solo_cost", f"member {i}: cost")
 
 
 def test_bad_members_do_not_spoil_a_batch(lift):

@@ -36,6 +36,9 @@ TOL = {
     # A vmapped solve runs batched XLA kernels whose summation order differs from the solo
     # solve's; both converge to |grad| <= 1e-8 |J|, so parameters agree to ~ that over cond(H).
     "batch_vs_solo": 1e-7,
+    # ... while the cost is flat at the optimum: a parameter gap of 1e-7 moves it by ~|H| 1e-14,
+    # so batch and solo costs agree to rounding of the quadrature sum (relative).
+    "batch_vs_solo_cost": 1e-10,
     # Work integral qd . tau by Gauss-Legendre (8 nodes a span) against the energy change: the
     # integrand is smooth but not polynomial (trigonometric in q), quadrature error ~1e-12.
     "energy_balance": 1e-9,

@@ -127,8 +127,20 @@ def from_mujoco(mj, *, actuated: Sequence[str] | None = None, ignore_friction: b
         stiffness=np.array(stiffness),
         springref=np.array(springref),
         joint_range=np.array(jrange),
-        source=MujocoSource.from_mjmodel(mj),
+        source=MujocoSource.from_mjmodel(_as_modelled(mj)),
     )
+
+
+def _as_modelled(mj):
+    """The MuJoCo model as lie_opt models it, for simulation and rendering: friction loss set
+    aside (only reachable with ``ignore_friction=True``) is removed there too."""
+    if not np.any(mj.dof_frictionloss != 0):
+        return mj
+    import copy
+
+    mj = copy.deepcopy(mj)
+    mj.dof_frictionloss[:] = 0.0
+    return mj
 
 
 def result_mjmodel(result, purpose: str):
