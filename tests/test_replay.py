@@ -75,3 +75,14 @@ def test_closed_chain_replay_tracks_the_plan():
                                  cs["num_control_points"], **cs["closed_kwargs"])
     rp = lie_opt.replay(lie_opt.solve(p, "newton"), steps=500)
     assert rp.max_error < 1e-5, rp.max_error  # measured 5.9e-7: MuJoCo's soft loop closure
+
+
+def test_strong_joint_damping_shortens_the_step(two_link_xml):
+    # Damping 2000 N m s/rad on links of ~0.3 kg m^2: explicit RK4 at the default 1000 steps
+    # (dt * b/m ~ 6, past RK4's stability limit 2.8) would blow up; replay takes more steps.
+    from pathlib import Path
+
+    xml = Path(two_link_xml).read_text().replace('damping="0"', 'damping="2000"')
+    problem = lie_opt.MinEffortProblem(lie_opt.load_mjcf(xml), [-np.pi / 2, 0.0], [np.pi / 2, 0.0], 1.0)
+    rp = lie_opt.replay(lie_opt.solve(problem, max_iter=50, throw=False))
+    assert len(rp.times) > 1001 and rp.max_error < 1e-6, (len(rp.times), rp.max_error)

@@ -162,6 +162,11 @@ MUTATIONS: dict[str, Mutation] = {
         "            if len(datas) > 1:",
         "            if len(datas) > 9:",
         (T + "test_render.py",)),
+    "replay_fixed_step": Mutation(  # the step no longer shortened for stiff joint damping
+        S + "replay.py",
+        "max(steps, int(np.ceil(r.duration() * rate / _RK4_STEP)))",
+        "steps",
+        (T + "test_replay.py",)),
 }
 
 

@@ -55,6 +55,28 @@ def _sim_model(result: Result):
     return mj
 
 
+_RK4_STEP = 1.0  # dt * (fastest joint-space rate): inside RK4's stability interval (2.78)
+
+
+def _fastest_rate(mj) -> float:
+    """1/s: the fastest decay or oscillation of the joint-space terms at qpos0, damping b and
+    stiffness k over the joint's effective inertia m = 1 / (M^-1)_ii: b/m + sqrt(k/m). Large
+    damping on light links (URDF arms) makes explicit integration unstable above ~2.8 / rate."""
+    import mujoco
+
+    d = mujoco.MjData(mj)
+    mujoco.mj_forward(mj, d)
+    minv = np.zeros(mj.nv)
+    for i in range(mj.nv):
+        e = np.zeros(mj.nv)
+        e[i] = 1.0
+        x = np.zeros(mj.nv)
+        mujoco.mj_solveM(mj, d, x.reshape(1, -1), e.reshape(1, -1))
+        minv[i] = x[i]
+    stiffness = np.asarray(mj.jnt_stiffness)[np.asarray(mj.dof_jntid)]
+    return float(np.max(mj.dof_damping * minv + np.sqrt(stiffness * minv)))
+
+
 def _drive(result: Result, steps: int):
     """(times (S+1,), planned q (S+1, n), qd0 (n,), forces (2S+1, n) on the half-step grid,
     the f_ext forces as a function of q)."""
@@ -143,7 +165,8 @@ def replay(result: Result, engine: str = "mujoco", *, steps: int | None = None,
       result: a solve's :class:`~lie_opt.Result`, or a batch's (then every member is replayed:
         one vmapped MJX program with ``engine="mjx"``, a loop with "mujoco"); ``i`` picks one.
       engine: "mujoco" (CPU, the C library) or "mjx" (JAX: jit, vmap, GPU).
-      steps: integration steps over [0, T]; default 1000.
+      steps: integration steps over [0, T]; default 1000, raised where the joints' damping and
+        stiffness over their inertia need a shorter step for RK4's stability.
     Returns:
       :class:`Replay` (leading batch axis (B,) for a batch result without ``i``).
     """
@@ -155,10 +178,11 @@ def replay(result: Result, engine: str = "mujoco", *, steps: int | None = None,
     batched = np.ndim(result.cost) == 1 and i is None
     members = [result.member(k) for k in range(len(result.cost))] if batched else [result.member(i)]
     runs = []
-    for r in members:
-        t, plan, qd0, forces, ext = _drive(r, steps)
-        runs.append((t, plan, qd0, forces, ext))
     mj = _sim_model(members[0])
+    rate = _fastest_rate(mj)
+    for r in members:
+        t, plan, qd0, forces, ext = _drive(r, max(steps, int(np.ceil(r.duration() * rate / _RK4_STEP))))
+        runs.append((t, plan, qd0, forces, ext))
     if engine == "mujoco":
         sims = [_replay_mujoco(mj, plan[0], qd0, forces, ext, t[1] - t[0])
                 for t, plan, qd0, forces, ext in runs]
