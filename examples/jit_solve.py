@@ -5,6 +5,7 @@ into one XLA program; here it is jitted as a function of the goal, so that a sec
 the compiled program. Run: python examples/jit_solve.py
 """
 
+import functools
 import time
 
 import jax
@@ -22,7 +23,9 @@ problem = lie_opt.MinEffortProblem(
 )
 
 
-@jax.jit
+# lie_opt.compiler_options(): the XLA options lie_opt's own programs compile with (on a CPU
+# about half the compile time of XLA's defaults, at the same speed).
+@functools.partial(jax.jit, compiler_options=lie_opt.compiler_options())
 def lift(goal):
     # Inside jit a solve never raises: failures are in result.status.
     return lie_opt.solve(problem.with_boundary(goal=goal), method="newton")

@@ -1,10 +1,12 @@
 """Shared test set-up: float64 everywhere, deterministic random states, the two-link lift.
 
 The suite is dominated by XLA compile time, not run time, on the 2-core CI machine, so the
-tests compile with XLA's backend optimisation level 0 (about a third less CPU time). It
-changes results by rounding only (~1e-14, well inside tests/tolerances.py); benchmarks and
-users keep the default, and test_solvers.py::test_solve_with_default_xla_optimization runs a
-solve with it. Set LIE_OPT_TEST_XLA_OPT=1 to run the whole suite with the default optimiser.
+tests compile with XLA's backend optimisation level 0 (about a third less CPU time) and with the
+classic CPU fusion emitters that lie_opt's own programs use (``lie_opt.compiler_options()``:
+about half the compile time). Both change results by rounding only (~1e-14, well inside
+tests/tolerances.py); benchmarks and users keep the default optimisation level, and
+test_solvers.py::test_solve_with_default_xla_optimization runs a solve with it. Set
+LIE_OPT_TEST_XLA_OPT=1 to run the whole suite with XLA's defaults.
 """
 
 import os
@@ -23,7 +25,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ.get("LIE_OPT_TEST_XLA_OPT") != "1":
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_backend_optimization_level" not in flags:
-        os.environ["XLA_FLAGS"] = (flags + " --xla_backend_optimization_level=0").strip()
+        flags += " --xla_backend_optimization_level=0"
+    if "xla_cpu_use_fusion_emitters" not in flags:
+        flags += " --xla_cpu_use_fusion_emitters=false"
+    os.environ["XLA_FLAGS"] = flags.strip()
 
 import jax  # noqa: E402  (after XLA_FLAGS)
 

@@ -39,6 +39,10 @@ TOL = {
     # ... while the cost is flat at the optimum: a parameter gap of 1e-7 moves it by ~|H| 1e-14,
     # so batch and solo costs agree to rounding of the quadrature sum (relative).
     "batch_vs_solo_cost": 1e-10,
+    # The stored (exported, then compiled) solve against the same solve traced under a jit: the
+    # same operations, but XLA fuses the two modules' loops differently, so a few iterations'
+    # rounding differs by ulps (measured 1.4e-16 relative after two steepest-descent steps).
+    "stored_vs_traced": 1e-13,
     # Work integral qd . tau by Gauss-Legendre (8 nodes a span) against the energy change: the
     # integrand is smooth but not polynomial (trigonometric in q), quadrature error ~1e-12.
     "energy_balance": 1e-9,

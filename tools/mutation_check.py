@@ -167,6 +167,23 @@ MUTATIONS: dict[str, Mutation] = {
         "max(steps, int(np.ceil(r.duration() * rate / _RK4_STEP)))",
         "steps",
         (T + "test_replay.py",)),
+    # --- the program store
+    "store_ignores_static_args": Mutation(  # max_iter etc. left out of the key
+        S + "cache.py",
+        "repr(sorted(static.items())), repr(config.jax_enable_x64),",
+        "repr(config.jax_enable_x64),",
+        (T + "test_cache.py",)),
+    "store_ignores_structure": Mutation(  # the pytree's static data left out of the key
+        S + "cache.py",
+        'return f"{name}[{_plain(aux)}]({kids})"',
+        'return f"{name}({kids})"',
+        (T + "test_cache.py",)),
+    "store_keys_callables_by_name": Mutation(  # a cost term keyed by its name, not refused
+        S + "cache.py",
+        "    raise _Unstorable(type(value).__name__)\n",
+        "    if callable(value):\n        return getattr(value, '__qualname__', '?')\n"
+        "    raise _Unstorable(type(value).__name__)\n",
+        (T + "test_cache.py",)),
 }
 
 

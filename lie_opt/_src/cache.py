@@ -1,11 +1,22 @@
-"""A persistent compilation cache: compiled solves are stored on disk and reused by later runs."""
+"""What a later run reuses: XLA's compiled programs (JAX's persistent compilation cache) and
+lie_opt's traced programs (:func:`stored_jit`: exported StableHLO, so that a later process
+with the same problem structure skips tracing and lowering as well as compilation)."""
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
+import tempfile
 from pathlib import Path
+from typing import Any, Callable
 
-__all__ = ["enable_compilation_cache", "default_cache_dir"]
+import jax
+import numpy as np
+
+__all__ = ["enable_compilation_cache", "default_cache_dir", "compiler_options", "stored_jit"]
+
+_state: dict[str, Path | None] = {"programs": None}
 
 
 def default_cache_dir() -> Path:
@@ -16,18 +27,190 @@ def default_cache_dir() -> Path:
     return Path(base) / "lie_opt" / "jax"
 
 
-def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
-    """Turn on JAX's persistent compilation cache in ``path`` (default :func:`default_cache_dir`)
-    for every program that takes 0.5 s or more to compile; returns the folder, or None when
-    ``LIE_OPT_NO_CACHE=1`` turns it off. JAX writes each entry atomically, so several processes
-    may share the folder. It affects every later compilation in the process, yours included."""
-    if os.environ.get("LIE_OPT_NO_CACHE") == "1":
-        return None
-    import jax
+def enable_compilation_cache(path: str | os.PathLike | None = None, programs: bool = True) -> Path | None:
+    """Keep compiled programs on disk in ``path`` (default :func:`default_cache_dir`) for later
+    processes; returns the folder, or None when ``LIE_OPT_NO_CACHE=1`` turns it off.
 
+    It turns on JAX's persistent compilation cache for every program (this affects every later
+    compilation in the process, yours included) and, with ``programs``, lie_opt's store of
+    traced solves in ``path/programs`` (:func:`stored_jit`). Entries are written atomically,
+    so several processes may share the folder."""
+    if os.environ.get("LIE_OPT_NO_CACHE") == "1":
+        _state["programs"] = None
+        return None
     folder = Path(path).expanduser() if path is not None else default_cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(folder))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    _state["programs"] = folder / "programs" if programs else None
+    if programs:
+        _state["programs"].mkdir(exist_ok=True)
     return folder
+
+
+# ----------------------------------------------------------------------------- the program store
+@functools.lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """A digest of lie_opt's own source: a stored program is reused only by the same code."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+class _Unstorable(Exception):
+    """The arguments hold something whose content cannot be fingerprinted (a callable, a user
+    class): the program is traced as usual."""
+
+
+def _plain(value: Any) -> str:
+    """A canonical text of static pytree data (tuples of numbers and names, model sources)."""
+    from .model import MujocoSource
+
+    if value is None or isinstance(value, (bool, int, str)):
+        return repr(value)
+    if isinstance(value, float):
+        return float.hex(value)
+    if isinstance(value, (tuple, list)):
+        return "(" + ",".join(_plain(v) for v in value) + ")"
+    if isinstance(value, MujocoSource):
+        return "mjb:" + value._digest.hex()
+    if isinstance(value, np.ndarray) and value.dtype != object:
+        return f"nd{value.dtype.str}{value.shape}:" + hashlib.sha256(value.tobytes()).hexdigest()
+    raise _Unstorable(type(value).__name__)
+
+
+def _structure(treedef) -> str:
+    """The tree's node types and static data; only builtin containers and lie_opt's classes,
+    whose code is covered by :func:`_source_digest`."""
+    node = treedef.node_data()
+    if node is None:
+        return "*"
+    kind, aux = node
+    if kind in (tuple, list, dict, type(None)):
+        name = kind.__name__
+    elif kind.__module__.startswith("lie_opt."):
+        name = f"{kind.__module__}.{kind.__qualname__}"
+    else:
+        raise _Unstorable(kind.__qualname__)
+    kids = ",".join(_structure(c) for c in treedef.children())
+    return f"{name}[{_plain(aux)}]({kids})"
+
+
+def _fingerprint(name: str, treedef, leaves: list, static: dict) -> str:
+    avals = [jax.typeof(x) for x in leaves]
+    config = jax.config
+    parts = [
+        name, _source_digest(), jax.__version__, jax.lib.__version__, jax.default_backend(),
+        str(jax.devices()[0].device_kind), _structure(treedef),
+        ";".join(f"{a.dtype}{a.shape}{'w' if a.weak_type else ''}" for a in avals),
+        repr(sorted(static.items())), repr(config.jax_enable_x64),
+        repr(config.jax_default_matmul_precision), repr(config.jax_numpy_dtype_promotion),
+        repr(config.jax_debug_nans), repr(config.jax_debug_infs),
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+# XLA's CPU compiler options for lie_opt's own programs (they do not touch the user's): the
+# classic elemental emitters for fused loops compile the solver's many small fusions about twice
+# as fast as the newer MLIR fusion emitters, at the same run time
+# (benchmarks/results/cold_start_cpu/).
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def compiler_options() -> dict | None:
+    """The XLA compiler options lie_opt compiles its own programs with on the default backend
+    (None where it uses XLA's defaults). For a solve under your own ``jax.jit``, pass them to it,
+    ``jax.jit(f, compiler_options=lie_opt.compiler_options())``, to compile as fast."""
+    return dict(CPU_COMPILER_OPTIONS) if jax.default_backend() == "cpu" else None
+
+
+class StoredJit:
+    """``jax.jit(fn, static_argnames=...)`` whose eager calls, once :func:`enable_compilation_cache`
+    has turned the store on, run a program exported to disk (``jax.export``), keyed by everything
+    the trace depends on: lie_opt's source, the JAX version and backend, the arguments' pytree
+    structure, static data, shapes and dtypes, the static arguments and the tracing config. A
+    later process calling with the same key loads the program instead of tracing it (XLA's
+    compilation then comes from the persistent cache). Traced calls (under jit, vmap, grad),
+    arguments whose structure holds callables or user classes, and programs JAX cannot export
+    take the plain jit path. ``fn`` must return builtin containers of arrays. Every program is
+    compiled with :func:`compiler_options`."""
+
+    def __init__(self, fn: Callable, static_argnames: tuple[str, ...] = (), store: bool = True):
+        self._fn = fn
+        self._name = f"{fn.__module__}.{fn.__qualname__}"
+        self._static = tuple(static_argnames)
+        self._store = store
+        self._jits: dict[str, Callable] = {}
+        self._plain = jax.jit(fn, static_argnames=static_argnames)  # inside another trace
+        self._calls: dict[str, Callable | None] = {}
+        functools.update_wrapper(self, fn)
+
+    @property
+    def jit(self) -> Callable:
+        """The plain ``jax.jit`` of the function, with lie_opt's compiler options."""
+        backend = jax.default_backend()
+        if backend not in self._jits:
+            self._jits[backend] = jax.jit(self._fn, static_argnames=self._static,
+                                          compiler_options=compiler_options())
+        return self._jits[backend]
+
+    def __call__(self, *args, **static):
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self._plain(*args, **static)
+        try:
+            return self._top_level(treedef, leaves, args, static)
+        except ValueError as e:  # called inside a trace with concrete arguments (closed over)
+            if "compiler_options" not in str(e):
+                raise
+            return self._plain(*args, **static)
+
+    def _top_level(self, treedef, leaves, args, static):
+        folder = _state["programs"]
+        if not self._store or folder is None or jax.config.jax_disable_jit:
+            return self.jit(*args, **static)
+        try:
+            key = _fingerprint(self._name, treedef, leaves, static)
+        except _Unstorable:
+            return self.jit(*args, **static)
+        if key not in self._calls:
+            self._calls[key] = self._load(folder / f"{key}.jaxexport", treedef, leaves, static)
+        call = self._calls[key]
+        return self.jit(*args, **static) if call is None else call(*leaves)
+
+    def _load(self, path: Path, treedef, leaves, static) -> Callable | None:
+        """The stored program's jitted call: read from ``path``, else exported and written there;
+        None where JAX cannot export it."""
+        exported = None
+        if path.exists():
+            try:
+                exported = jax.export.deserialize(bytearray(path.read_bytes()))
+            except Exception:  # a truncated or foreign file: export it anew
+                exported = None
+        if exported is None:
+            def flat(*xs):
+                return self._fn(*jax.tree_util.tree_unflatten(treedef, xs), **static)
+
+            flat.__name__ = flat.__qualname__ = self._fn.__name__  # as traces and logs name it
+            specs = [jax.ShapeDtypeStruct(np.shape(x), jax.typeof(x).dtype,
+                                          weak_type=jax.typeof(x).weak_type) for x in leaves]
+            try:
+                exported = jax.export.export(jax.jit(flat))(*specs)
+                data = exported.serialize()
+            except Exception:
+                return None
+            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new
+        return jax.jit(exported.call, compiler_options=compiler_options())
+
+
+def stored_jit(static_argnames: tuple[str, ...] = (), store: bool = True) -> Callable[[Callable], StoredJit]:
+    """Decorator: :class:`StoredJit` of the function; ``store=False`` for programs whose
+    results are not builtin containers (they get lie_opt's compiler options only)."""
+    return lambda fn: StoredJit(fn, static_argnames, store)

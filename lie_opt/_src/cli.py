@@ -25,8 +25,8 @@ a per-iteration table), print a summary and write into ``--out`` (default ``resu
                             when there is no display)
 
 Timing: each method is solved once with ``verbose=True`` (the iteration table; "1st solve" in
-the summary, compilation included), then three more times with the same compiled program:
-"wall" is the best of the three.
+the summary, compilation included), then ``--repeats`` more times (default 1) with the same
+compiled program: "wall" is the best of those.
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def _cmd_robots(args) -> int:
     return 0
 
 
-def _run_one(problem, method, derivatives, max_iter, repeats=3):
+def _run_one(problem, method, derivatives, max_iter, repeats=1):
     """Solve once with the iteration table (compilation included), then time ``repeats`` more
     solves of the same compiled program. Returns (result, first-solve seconds, best seconds)."""
     import jax
@@ -108,7 +108,8 @@ def _run_one(problem, method, derivatives, max_iter, repeats=3):
         t0 = time.perf_counter()
         jax.block_until_ready(solve(problem, **kw))
         walls.append(time.perf_counter() - t0)
-    print(f"first solve {first_s:.1f} s (compilation included); best of {repeats} solves after "
+    print(f"first solve {first_s:.1f} s (compilation included); "
+          f"{'best of ' + str(repeats) + ' solves' if repeats > 1 else 'a solve'} after "
           f"compilation: {min(walls) * 1e3:.1f} ms", flush=True)
     return r, first_s, min(walls)
 
@@ -227,7 +228,7 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
     results, rows = {}, {}
     for method in methods:
         max_iter = args.max_iter or DEFAULT_MAX_ITER[method]
-        r, first_s, wall_s = _run_one(problem, method, args.derivatives, max_iter)
+        r, first_s, wall_s = _run_one(problem, method, args.derivatives, max_iter, args.repeats)
         results[method] = r
         st = Status(int(r.status))
         rows[method] = dict(
@@ -243,7 +244,9 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
     for method, row in rows.items():
         print(f"{method:18s} {row['iterations']:10d}  {row['status']:18s} {row['cost']:18.10f} "
               f"{row['grad_norm']:10.3e} {row['first_solve_s']:8.1f}s {row['wall_s'] * 1e3:8.1f}ms")
-    print("(1st solve: compilation included; wall: best of 3 solves after compilation)")
+    print(f"(1st solve: compilation included; wall: "
+          f"{'best of ' + str(args.repeats) + ' solves' if args.repeats > 1 else 'one solve'} "
+          "after compilation)")
 
     converged = [m for m in methods if rows[m]["converged"]]
     best = min(converged or methods, key=lambda m: rows[m]["cost"])
@@ -338,6 +341,8 @@ def _parser() -> argparse.ArgumentParser:
                             "steepest_descent 300)")
         c.add_argument("--out", default=None, help="output directory (None: results/CASE or results/MODEL)")
         c.add_argument("--no-figures", action="store_true", help="skip the PNG and GIF figures")
+        c.add_argument("--repeats", type=int, default=1,
+                       help="timed solves of each compiled program after the first (wall: their best)")
         c.add_argument("--no-cache", action="store_true",
                        help="do not use the persistent compilation cache ($LIE_OPT_CACHE_DIR, else "
                             "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")
@@ -360,6 +365,8 @@ def main(argv=None) -> int:
         return _cmd_robots(args)
     if args.max_iter is not None and args.max_iter < 1:
         raise SystemExit(f"lie-opt: --max-iter must be >= 1, got {args.max_iter}")
+    if args.repeats < 1:
+        raise SystemExit(f"lie-opt: --repeats must be >= 1, got {args.repeats}")
     if not args.no_cache:
         from .cache import enable_compilation_cache
 

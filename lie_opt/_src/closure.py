@@ -14,7 +14,6 @@ from typing import NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.linalg
 from jax import Array
 from jax.typing import ArrayLike
 
@@ -192,6 +191,8 @@ def select_rows(
         )
     if not dep:
         return ()
+    import scipy.linalg  # build time only: not imported with lie_opt
+
     _, R, piv = scipy.linalg.qr(J[:, dep].T, pivoting=True)
     diag = np.abs(np.diag(R))[: len(dep)]
     if diag.size < len(dep) or diag[-1] <= rank_tol * max(diag[0], 1.0):

@@ -21,6 +21,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from . import spline as _spline
+from .cache import stored_jit
 from .checks import check_weight
 from .closed_dynamics import ClosedChainDynamics
 from .interface import Dynamics, check_derivatives
@@ -211,8 +212,12 @@ class MinEffortProblem:
     def initial_guess(self) -> Array:
         """Free control points on the straight line from start to goal (its values at the Greville
         points; the boundary control points follow from start and goal), and T = duration."""
-        free = _spline.linear_guess(self.spline, self.start, self.goal).reshape(-1)
-        return jnp.concatenate([free, jnp.zeros(1)]) if self.free_time else free
+        free = _spline.linear_guess(self.spline, self.start, self.goal)
+        if not isinstance(free, jax.core.Tracer):
+            free = np.asarray(free)  # concrete: numpy, no op-by-op dispatch
+        xp = np if isinstance(free, np.ndarray) else jnp
+        free = free.reshape(-1)
+        return jnp.asarray(xp.concatenate([free, xp.zeros(1, free.dtype)]) if self.free_time else free)
 
     def control_points(self, theta: Array) -> Array:
         free, T = self.unpack(theta)
@@ -349,7 +354,7 @@ class MinEffortProblem:
         return out
 
 
-@jax.jit
+@stored_jit()
 def _sample_on(problem: MinEffortProblem, theta: Array, basis: Array) -> dict[str, Array]:
     q, qd, qdd = problem.trajectory(theta, basis)
     tau = jax.vmap(problem.dynamics.torques)(q, qd, qdd)

@@ -17,11 +17,11 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from jax import Array
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from .cache import stored_jit
 from .interface import check_derivatives
 from .problem import HESSIANS, MinEffortProblem
 from .pytree import pytree_dataclass, replace
@@ -167,7 +167,7 @@ class _Context(NamedTuple):
     derivatives: str
     hessian: str
     max_ls: int
-    linesearch: optax.GradientTransformationExtraArgs
+    linesearch: Any  # optax.GradientTransformationExtraArgs
 
 
 # ------------------------------------------------------------------------------ objectives
@@ -252,6 +252,8 @@ def _steepest_descent_step(ctx: _Context, x: Point, s: SolverState):
 def _bfgs_step(ctx: _Context, x: Point, s: SolverState):
     """Strong-Wolfe zoom line search (optax) along -Hinv g; Armijo backtracking along the same
     direction where the zoom finds no decrease (it can miss within max_ls steps near the optimum)."""
+    import optax
+
     theta, J, g = x.theta, x.cost, x.grad
     d = -(s.inv_hessian @ g)
     d = jnp.where(g @ d < 0, d, -g)  # guard: never ascend
@@ -281,6 +283,8 @@ def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter
     """One solve as one while-loop. Each pass evaluates the current point once (J and grad J,
     with the Hessian for Newton), tests convergence there, and takes the method's step; so the
     program holds one copy of each evaluation."""
+    import optax  # imported on first trace: lie_opt's import stays light
+
     ctx = _Context(
         problem, _objective(problem, derivatives), derivatives, hessian, max_ls,
         optax.scale_by_zoom_linesearch(max_linesearch_steps=max_ls, initial_guess_strategy="one"),
@@ -371,6 +375,14 @@ def _solve(problem, theta0, method, derivatives, hessian, max_iter, gtol, atol, 
     return Result(theta, cost, grad_norm, status, iterations, history, problem)
 
 
+@stored_jit(static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls"))
+def _solve_arrays(problem, theta0, gtol, atol, *, method, derivatives, hessian, max_iter, max_ls):
+    """One solve as a tuple of arrays (params, cost, grad_norm, status, iterations, history
+    fields): the program :func:`solve` runs, kept in the program store when it is on."""
+    out = _optimum(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls)
+    return (*out[:5], tuple(out[5]))
+
+
 def print_history(result: Result) -> None:
     """The per-iteration table of a single result: iteration, cost, |grad J|, step."""
     k = int(result.iterations)
@@ -388,9 +400,6 @@ def _check_args(method, derivatives, hessian, max_iter):
         raise ValueError(f"hessian: expected one of {HESSIANS}, got {hessian!r}")
     if int(max_iter) < 1:
         raise ValueError(f"max_iter: must be >= 1, got {max_iter}")
-
-
-_jitted = jax.jit(_solve, static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls"))
 
 
 def solve(
@@ -427,8 +436,10 @@ def solve(
         raise ValueError(f"init: expected shape ({problem.num_params},), got {theta0.shape}")
     t0 = time.perf_counter()
     with _precision(matmul_precision):
-        res = _jitted(problem, theta0, method, derivatives, hessian, int(max_iter), gtol, atol,
-                      int(max_linesearch_steps))
+        *out, history = _solve_arrays(problem, theta0, gtol, atol, method=method,
+                                      derivatives=derivatives, hessian=hessian,
+                                      max_iter=int(max_iter), max_ls=int(max_linesearch_steps))
+    res = Result(*out, History(*history), problem)
     if isinstance(res.status, jax.core.Tracer):
         return res
     if verbose:
@@ -570,9 +581,8 @@ def solve_multistart(
     return members.member(best), members
 
 
-@functools.partial(
-    jax.jit, static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls")
-)
+@stored_jit(static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls"),
+            store=False)
 def _from_inits(problem, inits, method, derivatives, hessian, max_iter, gtol, atol, max_ls):
     one = lambda th: _solve(problem, th, method, derivatives, hessian, max_iter, gtol, atol, max_ls)
     return jax.vmap(one)(inits)
@@ -629,9 +639,8 @@ def _with_problem(res: Result, problem, starts, goals, durations) -> Result:
     return replace(res, problem=batched)
 
 
-@functools.partial(
-    jax.jit, static_argnames=("mesh", "method", "derivatives", "hessian", "max_iter", "max_ls")
-)
+@stored_jit(static_argnames=("mesh", "method", "derivatives", "hessian", "max_iter", "max_ls"),
+            store=False)
 def _sharded(problem, starts, goals, durations, mesh, method, derivatives, hessian, max_iter, gtol,
              atol, max_ls):
     spec = PartitionSpec(mesh.axis_names[0])
@@ -656,6 +665,5 @@ def _batched_impl(problem, starts, goals, durations, method, derivatives, hessia
     return jax.vmap(one)(starts, goals, durations)
 
 
-_batched = functools.partial(
-    jax.jit, static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls")
-)(_batched_impl)
+_batched = stored_jit(static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls"),
+                      store=False)(_batched_impl)

@@ -275,13 +275,16 @@ def linear_guess(spline: Spline, start: jax.Array, goal: jax.Array) -> jax.Array
     g_i = (u_{i+1} + ... + u_{i+d}) / d, which reproduces the line exactly. Only q rows of
     start, goal (3, n) are used; the boundary control points still come from `control_points`.
     """
-    start, goal = jnp.asarray(start), jnp.asarray(goal)
+    concrete = not any(isinstance(a, jax.core.Tracer) for a in (start, goal, spline.knots))
+    xp = np if concrete else jnp  # concrete values: numpy, no op-by-op dispatch
+    start, goal = xp.asarray(start), xp.asarray(goal)
     _check_boundary("start", start)
     _check_boundary("goal", goal, start.shape[1])
     d, num = spline.degree, spline.num_control_points
-    windows = jnp.stack([spline.knots[i + 1 : i + d + 1] for i in range(num)])  # (K, d)
-    greville = jnp.mean(windows, axis=1)[_NUM_BC : num - _NUM_BC, None]  # (K - 6, 1)
-    return start[0] + greville * (goal[0] - start[0])
+    knots = xp.asarray(spline.knots)
+    windows = xp.stack([knots[i + 1 : i + d + 1] for i in range(num)])  # (K, d)
+    greville = xp.mean(windows, axis=1)[_NUM_BC : num - _NUM_BC, None]  # (K - 6, 1)
+    return jnp.asarray(start[0] + greville * (goal[0] - start[0]))
 
 
 def evaluate(

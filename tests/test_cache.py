@@ -1,0 +1,130 @@
+"""The program store: a later process loads a stored solve instead of tracing it, gets the same
+result bit for bit, and never loads a program traced for anything else."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import lie_opt
+from tolerances import TOL
+
+PI = np.pi
+
+# A child process: solve the two-link lift (steepest descent, few iterations: a small program)
+# with the store in the folder given, and report how often the solve was traced and its result.
+CHILD = textwrap.dedent(
+    """
+    import json, sys
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import lie_opt
+    traces = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, secs, **kw: traces.append(kw.get("fun_name"))
+        if event.endswith("jaxpr_trace_duration") else None)
+    lie_opt.enable_compilation_cache(sys.argv[1])
+    model = lie_opt.load_mjcf(sys.argv[2])
+    p = lie_opt.MinEffortProblem(model, [-3.14159, 0.0], [3.14159 / 2, 0.0], 1.0, 7)
+    r = lie_opt.solve(p, "steepest_descent", max_iter=int(sys.argv[3]), throw=False)
+    print(json.dumps(dict(traces=traces.count("_solve_arrays"), params=r.params.tolist(),
+                          cost=float(r.cost), iterations=int(r.iterations))))
+    """
+)
+
+
+def _child(folder, xml, max_iter=4) -> dict:
+    env = dict(os.environ)
+    env.pop("LIE_OPT_NO_CACHE", None)
+    p = subprocess.run([sys.executable, "-c", CHILD, str(folder), xml, str(max_iter)], env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _stored(folder) -> list[str]:
+    return sorted(f for f in os.listdir(folder / "programs") if f.endswith(".jaxexport"))
+
+
+def test_a_second_process_loads_the_stored_solve(tmp_path, two_link_xml):
+    first = _child(tmp_path, two_link_xml)
+    assert first["traces"] == 1 and len(_stored(tmp_path)) >= 1
+    again = _child(tmp_path, two_link_xml)
+    assert again["traces"] == 0  # loaded, not traced
+    assert again["params"] == first["params"] and again["cost"] == first["cost"]
+    # Another static argument is another program: traced and stored beside the first.
+    other = _child(tmp_path, two_link_xml, max_iter=2)
+    assert other["traces"] == 1 and other["iterations"] == 2
+    # A damaged file is exported anew, not trusted.
+    for name in _stored(tmp_path):
+        (tmp_path / "programs" / name).write_bytes(b"not a program")
+    repaired = _child(tmp_path, two_link_xml)
+    assert repaired["traces"] == 1 and repaired["params"] == first["params"]
+
+
+@pytest.fixture
+def store(tmp_path):
+    """The store in a fresh folder for one test, the suite's own folder afterwards."""
+    folder = lie_opt.enable_compilation_cache(tmp_path)
+    yield folder
+    lie_opt.enable_compilation_cache()
+
+
+def test_the_stored_solve_equals_the_traced_one(store, lift):
+    """Against the same solve under a user's jit with lie_opt's compiler options."""
+    import jax
+
+    stored = lie_opt.solve(lift, "newton", max_iter=3, throw=False)
+    assert _stored(store)
+    traced = jax.jit(lambda p: lie_opt.solve(p, "newton", max_iter=3, throw=False),
+                     compiler_options=lie_opt.compiler_options())(lift)
+    assert int(stored.status) == int(traced.status)
+    assert int(stored.iterations) == int(traced.iterations)
+    for a, b in [(stored.params, traced.params), (stored.cost, traced.cost),
+                 (stored.history.cost[:4], traced.history.cost[:4])]:
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=TOL["stored_vs_traced"], atol=0)
+
+
+def test_problems_of_another_structure_are_other_programs(store, two_link):
+    import jax
+
+    lie_opt.solve(lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 7), "steepest_descent",
+                  max_iter=2, throw=False)
+    n = len(_stored(store))
+    lie_opt.solve(lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 8), "steepest_descent",
+                  max_iter=2, throw=False)
+    assert len(_stored(store)) == n + 1
+    # Static data alone (a prismatic elbow: the same shapes) makes another program too, and its
+    # result is that model's, not the stored revolute one's.
+    slide = two_link.replace(joint_kinds=("revolute", "prismatic"))
+    p = lie_opt.MinEffortProblem(slide, [0.0, 0.0], [1.0, 0.0], 1.0, 8)
+    r = lie_opt.solve(p, "steepest_descent", max_iter=2, throw=False)
+    assert len(_stored(store)) == n + 2
+    traced = jax.jit(lambda p: lie_opt.solve(p, "steepest_descent", max_iter=2, throw=False),
+                     compiler_options=lie_opt.compiler_options())(p)
+    np.testing.assert_allclose(np.asarray(r.params), np.asarray(traced.params),
+                               rtol=TOL["stored_vs_traced"], atol=0)
+    # The same structure with other numbers (boundary values, duration) is the same program.
+    lie_opt.solve(lie_opt.MinEffortProblem(two_link, [0.5, 0.1], [-1.0, 0.0], 2.0, 8), "steepest_descent",
+                  max_iter=2, throw=False)
+    assert len(_stored(store)) == n + 2
+
+
+def test_problems_with_callables_are_traced_not_stored(store, two_link):
+    jerk = lambda t, q, qd, qdd, tau: 1e-3 * (qdd @ qdd)
+    p = lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 7, terms=(jerk,))
+    r = lie_opt.solve(p, "steepest_descent", max_iter=2, throw=False)
+    assert np.isfinite(float(r.cost))
+    assert _stored(store) == []
+
+
+def test_no_cache_turns_the_store_off(store, monkeypatch, two_link):
+    monkeypatch.setenv("LIE_OPT_NO_CACHE", "1")
+    assert lie_opt.enable_compilation_cache(store) is None
+    p = lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 7)
+    lie_opt.solve(p, "steepest_descent", max_iter=2, throw=False)
+    assert _stored(store) == []
