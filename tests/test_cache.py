@@ -89,6 +89,23 @@ def test_the_stored_solve_equals_the_traced_one(store, lift):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=TOL["stored_vs_traced"], atol=0)
 
 
+def test_a_stored_batch_equals_the_traced_one(store, lift):
+    import jax
+
+    starts = np.array([[-PI / 2, 0.0], [-1.0, 0.5], [np.nan, 0.0]])  # one NaN member
+    goals = np.array([[PI / 2, 0.0], [1.0, -0.5], [1.0, 0.0]])
+    solve = lambda p, s, g: lie_opt.solve_batch(p, s, g, max_iter=5)
+    stored = solve(lift, starts, goals)
+    assert len(_stored(store)) == 1
+    traced = jax.jit(solve, compiler_options=lie_opt.compiler_options())(lift, starts, goals)
+    np.testing.assert_array_equal(np.asarray(stored.status), np.asarray(traced.status))
+    np.testing.assert_allclose(np.asarray(stored.params), np.asarray(traced.params),
+                               rtol=TOL["stored_vs_traced"], atol=0)
+    # Each member's problem carries its own boundary values, as the traced batch's does.
+    np.testing.assert_array_equal(np.asarray(stored.problem.start), np.asarray(traced.problem.start))
+    assert stored.member(1).problem.start.shape == lift.start.shape
+
+
 def test_problems_of_another_structure_are_other_programs(store, two_link):
     import jax
 

@@ -513,7 +513,11 @@ def solve_batch(
     args = (method, derivatives, hessian, int(max_iter), gtol, atol, int(max_linesearch_steps))
     if devices is None:
         with _precision(matmul_precision):
-            return _batched(problem, starts, goals, durations, *args)
+            *out, history = _batched_arrays(
+                problem, starts, goals, durations, gtol, atol, method=method,
+                derivatives=derivatives, hessian=hessian, max_iter=int(max_iter),
+                max_ls=int(max_linesearch_steps))
+        return _with_problem(Result(*out, History(*history), None), problem, starts, goals, durations)
 
     mesh = _mesh(devices)
     k = mesh.devices.size
@@ -634,7 +638,7 @@ def _gathered(tree, mesh: Mesh):
 
 
 def _with_problem(res: Result, problem, starts, goals, durations) -> Result:
-    """Attach the batched problem (boundary values per member) to a sharded result."""
+    """Attach the batched problem (boundary values per member) to a batch result."""
     batched = jax.vmap(lambda s, g, T: problem.with_boundary(s, g, T))(starts, goals, durations)
     return replace(res, problem=batched)
 
@@ -665,5 +669,10 @@ def _batched_impl(problem, starts, goals, durations, method, derivatives, hessia
     return jax.vmap(one)(starts, goals, durations)
 
 
-_batched = stored_jit(static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls"),
-                      store=False)(_batched_impl)
+@stored_jit(static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls"))
+def _batched_arrays(problem, starts, goals, durations, gtol, atol, *, method, derivatives, hessian,
+                    max_iter, max_ls):
+    """The batch's arrays, as :func:`_solve_arrays` (each with the leading batch axis)."""
+    r = _batched_impl(problem, starts, goals, durations, method, derivatives, hessian, max_iter,
+                      gtol, atol, max_ls)
+    return (r.params, r.cost, r.grad_norm, r.status, r.iterations, tuple(r.history))
