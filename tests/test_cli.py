@@ -75,7 +75,9 @@ def test_robots_lists_the_registry(capsys):
      "--duration must be > 0, got -1.0"),
     (["solve", "two_link", "--start", "zero", "--goal", "goal", "--duration", "1", "--control-points", "3"],
      "num_control_points"),
-], ids=["unknown_model", "count", "keyframe", "duration", "control_points"])
+    (["solve", "two_link", "--start", "zero", "--goal", "goal", "--duration", "1", "--repeats", "0"],
+     "--repeats must be >= 1, got 0"),
+], ids=["unknown_model", "count", "keyframe", "duration", "control_points", "repeats"])
 def test_solve_bad_arguments_are_clear_errors(tmp_path, argv, message):
     with pytest.raises(SystemExit) as e:
         cli.main([*argv, "--out", tmp_path])
