@@ -7,6 +7,10 @@ executables run interleaved ``--repeats`` times; min and median run times. The p
 compilation cache is off.
 
     python benchmarks/bench_compile_options.py --out FILE.json [--cases two_link ...] [--repeats 30]
+    python benchmarks/bench_compile_options.py --passes --out FILE.json [--repeats 15]
+
+``--passes``: the per-state passes instead (first derivatives and the contracted Hessian,
+jit(vmap) over 1024 random states of random_chain_7 and random_chain_28), the same way.
 """
 
 from __future__ import annotations
@@ -60,13 +64,68 @@ def measure(case: str, repeats: int, options_first: bool) -> dict:
     return row
 
 
+def _side_by_side(fn, args, repeats: int) -> dict:
+    """Compile ``jit(fn)`` both ways (lie_opt's options first) and time the two interleaved."""
+    import jax
+
+    import lie_opt
+
+    lowered = jax.jit(fn).trace(*args).lower()
+    compiled, row = {}, {}
+    for name, options in (("lie_opt", lie_opt.compiler_options()), ("xla_defaults", None)):
+        t0 = time.perf_counter()
+        compiled[name] = lowered.compile(options) if options else lowered.compile()
+        row[f"compile_s_{name}"] = time.perf_counter() - t0
+        jax.block_until_ready(compiled[name](*args))
+    walls = {k: [] for k in compiled}
+    for _ in range(repeats):
+        for k, c in compiled.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(c(*args))
+            walls[k].append(time.perf_counter() - t0)
+    for k, w in walls.items():
+        row[f"run_min_s_{k}"] = min(w)
+    return row
+
+
+def measure_passes(repeats: int, batch: int = 1024) -> list[dict]:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import lie_opt
+
+    rows = []
+    for n in (7, 28):
+        m = common.build(f"random_chain_{n}")
+        rng = np.random.default_rng(0)
+        q, qd, qdd, lam = (jnp.asarray(rng.normal(size=(batch, n))) for _ in range(4))
+        passes = {
+            "first_derivatives": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_derivatives(m, q, qd, qdd),
+            "contracted_hessian": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_contracted_hessian(m, q, qd, qdd, lam),
+        }
+        for name, f in passes.items():
+            row = dict(model=f"random_chain_{n}", pass_=name, batch=batch,
+                       **_side_by_side(jax.vmap(f), (q, qd, qdd, lam), repeats))
+            rows.append(row)
+            print(f"random_chain_{n:<3d} {name:18s} compile {row['compile_s_xla_defaults']:5.2f} -> "
+                  f"{row['compile_s_lie_opt']:5.2f} s; per state {row['run_min_s_xla_defaults'] / batch * 1e6:8.2f} -> "
+                  f"{row['run_min_s_lie_opt'] / batch * 1e6:8.2f} us (XLA defaults -> lie_opt)", flush=True)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
     ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--passes", action="store_true", help="the per-state passes instead of the cases")
     args = ap.parse_args(argv)
     common.setup_jax("cpu", "float64")
+    if args.passes:
+        common.write_json(args.out, dict(machine=common.machine(), command=" ".join(sys.argv),
+                                         repeats=args.repeats, rows=measure_passes(args.repeats)))
+        return 0
     rows = []
     for i, case in enumerate(args.cases):
         r = measure(case, args.repeats, options_first=i % 2 == 0)

@@ -115,17 +115,20 @@ def _fingerprint(name: str, treedef, leaves: list, static: dict) -> str:
 
 
 # XLA's CPU compiler options for lie_opt's own programs (they do not touch the user's): the
-# classic elemental emitters for fused loops compile the solver's many small fusions about twice
-# as fast as the newer MLIR fusion emitters, at the same run time
-# (benchmarks/results/cold_start_cpu/).
+# classic elemental emitters for fused loops compile the solver's many small fusions in 30-50 %
+# less time than the newer MLIR fusion emitters, and run as fast (solves and the bare derivative
+# passes within this machine's spread, +-8 %: benchmarks/results/cold_start_cpu/).
 CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
 def compiler_options() -> dict | None:
     """The XLA compiler options lie_opt compiles its own programs with on the default backend
-    (None where it uses XLA's defaults). For a solve under your own ``jax.jit``, pass them to it,
+    (None where it uses XLA's defaults, e.g. off the CPU or with ``LIE_OPT_XLA_DEFAULTS=1``).
+    For a solve under your own ``jax.jit``, pass them to it,
     ``jax.jit(f, compiler_options=lie_opt.compiler_options())``, to compile as fast."""
-    return dict(CPU_COMPILER_OPTIONS) if jax.default_backend() == "cpu" else None
+    if jax.default_backend() != "cpu" or os.environ.get("LIE_OPT_XLA_DEFAULTS") == "1":
+        return None
+    return dict(CPU_COMPILER_OPTIONS)
 
 
 class StoredJit:
