@@ -145,3 +145,13 @@ def test_no_cache_turns_the_store_off(store, monkeypatch, two_link):
     p = lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 7)
     lie_opt.solve(p, "steepest_descent", max_iter=2, throw=False)
     assert _stored(store) == []
+
+
+def test_compiler_options_are_lie_opts_own_and_can_be_turned_off(monkeypatch):
+    import jax
+
+    options = lie_opt.compiler_options()
+    if jax.default_backend() == "cpu":
+        assert options == {"xla_cpu_use_fusion_emitters": False}
+    monkeypatch.setenv("LIE_OPT_XLA_DEFAULTS", "1")
+    assert lie_opt.compiler_options() is None
