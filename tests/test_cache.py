@@ -155,3 +155,15 @@ def test_compiler_options_are_lie_opts_own_and_can_be_turned_off(monkeypatch):
         assert options == {"xla_cpu_use_fusion_emitters": False}
     monkeypatch.setenv("LIE_OPT_XLA_DEFAULTS", "1")
     assert lie_opt.compiler_options() is None
+
+
+def test_a_problem_closed_over_inside_a_users_jit_is_traced_there(store, two_link):
+    import jax
+
+    p = lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 7)
+    solve = lambda: lie_opt.solve(p, "steepest_descent", max_iter=2, throw=False)
+    inside = jax.jit(lambda: solve().cost)()  # concrete arguments, inside a trace
+    assert _stored(store) == []
+    eager = solve()  # the eager call still stores, and agrees
+    assert len(_stored(store)) == 1
+    np.testing.assert_allclose(float(inside), float(eager.cost), rtol=TOL["stored_vs_traced"])

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import jax
+import jax.extend
 import numpy as np
 
 __all__ = ["enable_compilation_cache", "default_cache_dir", "compiler_options", "stored_jit"]
@@ -131,6 +132,14 @@ def compiler_options() -> dict | None:
     return dict(CPU_COMPILER_OPTIONS)
 
 
+_EVAL_TRACE = jax.extend.core.find_top_trace(())  # the trace outside every jit, vmap, grad
+
+
+def _at_top_level() -> bool:
+    """True outside any transformation (where a jit may take compiler options)."""
+    return jax.extend.core.find_top_trace(()) is _EVAL_TRACE
+
+
 class StoredJit:
     """``jax.jit(fn, static_argnames=...)`` whose eager calls, once :func:`enable_compilation_cache`
     has turned the store on, run a program exported to disk (``jax.export``), keyed by everything
@@ -149,7 +158,7 @@ class StoredJit:
         self._store = store
         self._jits: dict[str, Callable] = {}
         self._plain = jax.jit(fn, static_argnames=static_argnames)  # inside another trace
-        self._calls: dict[str, Callable | None] = {}
+        self._calls: dict[Path, Callable | None] = {}
         functools.update_wrapper(self, fn)
 
     @property
@@ -163,14 +172,9 @@ class StoredJit:
 
     def __call__(self, *args, **static):
         leaves, treedef = jax.tree_util.tree_flatten(args)
-        if any(isinstance(x, jax.core.Tracer) for x in leaves):
-            return self._plain(*args, **static)
-        try:
-            return self._top_level(treedef, leaves, args, static)
-        except ValueError as e:  # called inside a trace with concrete arguments (closed over)
-            if "compiler_options" not in str(e):
-                raise
-            return self._plain(*args, **static)
+        if not _at_top_level() or any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self._plain(*args, **static)  # inside a user's jit, vmap or grad
+        return self._top_level(treedef, leaves, args, static)
 
     def _top_level(self, treedef, leaves, args, static):
         folder = _state["programs"]
@@ -180,9 +184,10 @@ class StoredJit:
             key = _fingerprint(self._name, treedef, leaves, static)
         except _Unstorable:
             return self.jit(*args, **static)
-        if key not in self._calls:
-            self._calls[key] = self._load(folder / f"{key}.jaxexport", treedef, leaves, static)
-        call = self._calls[key]
+        path = folder / f"{key}.jaxexport"
+        if path not in self._calls:
+            self._calls[path] = self._load(path, treedef, leaves, static)
+        call = self._calls[path]
         return self.jit(*args, **static) if call is None else call(*leaves)
 
     def _load(self, path: Path, treedef, leaves, static) -> Callable | None:
@@ -206,11 +211,20 @@ class StoredJit:
                 data = exported.serialize()
             except Exception:
                 return None
-            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new
+            _write_atomically(path, data)
         return jax.jit(exported.call, compiler_options=compiler_options())
+
+
+def _write_atomically(path: Path, data: bytes) -> None:
+    """Write ``path`` via a temporary file and a rename, so that a concurrent reader sees the
+    old file or the new one; a folder that cannot be written leaves the program unstored."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except OSError:
+        pass
 
 
 def stored_jit(static_argnames: tuple[str, ...] = (), store: bool = True) -> Callable[[Callable], StoredJit]:
