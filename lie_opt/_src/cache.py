@@ -44,9 +44,13 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, programs: bo
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    _state["programs"] = folder / "programs" if programs else None
+    _state["programs"] = None
     if programs:
-        _state["programs"].mkdir(exist_ok=True)
+        try:
+            (folder / "programs").mkdir(exist_ok=True)
+            _state["programs"] = folder / "programs"
+        except OSError:  # a read-only cache: compiled programs are still read, none stored
+            pass
     return folder
 
 
@@ -60,6 +64,17 @@ def _source_digest() -> str:
         h.update(str(f.relative_to(root)).encode())
         h.update(f.read_bytes())
     return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def _optax_version() -> str:
+    """optax's version: its line search is traced into BFGS programs (read without importing it)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("optax")
+    except metadata.PackageNotFoundError:
+        return "none"
 
 
 class _Unstorable(Exception):
@@ -105,7 +120,8 @@ def _fingerprint(name: str, treedef, leaves: list, static: dict) -> str:
     avals = [jax.typeof(x) for x in leaves]
     config = jax.config
     parts = [
-        name, _source_digest(), jax.__version__, jax.lib.__version__, jax.default_backend(),
+        name, _source_digest(), jax.__version__, jax.lib.__version__, _optax_version(),
+        jax.default_backend(),
         str(jax.devices()[0].device_kind), _structure(treedef),
         ";".join(f"{a.dtype}{a.shape}{'w' if a.weak_type else ''}" for a in avals),
         repr(sorted(static.items())), repr(config.jax_enable_x64),
@@ -132,12 +148,19 @@ def compiler_options() -> dict | None:
     return dict(CPU_COMPILER_OPTIONS)
 
 
-_EVAL_TRACE = jax.extend.core.find_top_trace(())  # the trace outside every jit, vmap, grad
-
-
 def _at_top_level() -> bool:
-    """True outside any transformation (where a jit may take compiler options)."""
-    return jax.extend.core.find_top_trace(()) is _EVAL_TRACE
+    """True outside any transformation (where a jit may take compiler options): the current
+    trace is JAX's evaluation trace, not a jit's, vmap's or grad's."""
+    return type(jax.extend.core.find_top_trace(())).__name__ == "EvalTrace"
+
+
+def _on_default_platform(leaves: list) -> bool:
+    """True where the arguments live on the default backend and no other default device is set
+    (the stored programs are exported for the default backend)."""
+    if jax.config.jax_default_device is not None:
+        return False
+    backend = jax.default_backend()
+    return all(d.platform == backend for x in leaves if isinstance(x, jax.Array) for d in x.devices())
 
 
 class StoredJit:
@@ -156,29 +179,34 @@ class StoredJit:
         self._name = f"{fn.__module__}.{fn.__qualname__}"
         self._static = tuple(static_argnames)
         self._store = store
-        self._jits: dict[str, Callable] = {}
-        self._plain = jax.jit(fn, static_argnames=static_argnames)  # inside another trace
+        self._jits: dict[tuple[str, str], Callable] = {}
+        self._nested = jax.jit(fn, static_argnames=static_argnames)  # inside another trace
         self._calls: dict[Path, Callable | None] = {}
         functools.update_wrapper(self, fn)
 
     @property
     def jit(self) -> Callable:
         """The plain ``jax.jit`` of the function, with lie_opt's compiler options."""
-        backend = jax.default_backend()
-        if backend not in self._jits:
-            self._jits[backend] = jax.jit(self._fn, static_argnames=self._static,
-                                          compiler_options=compiler_options())
-        return self._jits[backend]
+        options = compiler_options()
+        key = (jax.default_backend(), repr(options))
+        if key not in self._jits:
+            self._jits[key] = jax.jit(self._fn, static_argnames=self._static,
+                                      compiler_options=options)
+        return self._jits[key]
 
     def __call__(self, *args, **static):
+        if not set(static) <= set(self._static):
+            raise TypeError(f"{self._name}: keyword arguments must be static ({self._static}), "
+                            f"got {sorted(static)}")
         leaves, treedef = jax.tree_util.tree_flatten(args)
         if not _at_top_level() or any(isinstance(x, jax.core.Tracer) for x in leaves):
-            return self._plain(*args, **static)  # inside a user's jit, vmap or grad
-        return self._top_level(treedef, leaves, args, static)
+            return self._nested(*args, **static)  # inside a user's jit, vmap or grad
+        return self._call_top_level(treedef, leaves, args, static)
 
-    def _top_level(self, treedef, leaves, args, static):
+    def _call_top_level(self, treedef, leaves, args, static):
         folder = _state["programs"]
-        if not self._store or folder is None or jax.config.jax_disable_jit:
+        if (not self._store or folder is None or jax.config.jax_disable_jit
+                or not _on_default_platform(leaves)):
             return self.jit(*args, **static)
         try:
             key = _fingerprint(self._name, treedef, leaves, static)
@@ -218,13 +246,16 @@ class StoredJit:
 def _write_atomically(path: Path, data: bytes) -> None:
     """Write ``path`` via a temporary file and a rename, so that a concurrent reader sees the
     old file or the new one; a folder that cannot be written leaves the program unstored."""
+    tmp = None
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, 0o644)  # readable by every process sharing the folder, as JAX's entries
         os.replace(tmp, path)
     except OSError:
-        pass
+        if tmp is not None and os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def stored_jit(static_argnames: tuple[str, ...] = (), store: bool = True) -> Callable[[Callable], StoredJit]:
