@@ -132,9 +132,10 @@ def _fingerprint(name: str, treedef, leaves: list, static: dict) -> str:
 
 
 # XLA's CPU compiler options for lie_opt's own programs (they do not touch the user's): the
-# classic elemental emitters for fused loops compile the solver's many small fusions in 30-50 %
-# less time than the newer MLIR fusion emitters, and run as fast (solves and the bare derivative
-# passes within this machine's spread, +-8 %: benchmarks/results/cold_start_cpu/).
+# classic elemental emitters for fused loops compile the two-link and Panda solves and the bare
+# derivative passes in 30-50 % less time than the newer MLIR fusion emitters (the closed chains'
+# in about the same), and run as fast, within the spread of +-8 %
+# (benchmarks/results/cold_start_cpu/).
 CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
