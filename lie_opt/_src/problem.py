@@ -212,12 +212,8 @@ class MinEffortProblem:
     def initial_guess(self) -> Array:
         """Free control points on the straight line from start to goal (its values at the Greville
         points; the boundary control points follow from start and goal), and T = duration."""
-        free = _spline.linear_guess(self.spline, self.start, self.goal)
-        if not isinstance(free, jax.core.Tracer):
-            free = np.asarray(free)  # concrete: numpy, no op-by-op dispatch
-        xp = np if isinstance(free, np.ndarray) else jnp
-        free = free.reshape(-1)
-        return jnp.asarray(xp.concatenate([free, xp.zeros(1, free.dtype)]) if self.free_time else free)
+        free = _spline.linear_guess(self.spline, self.start, self.goal).reshape(-1)
+        return jnp.concatenate([free, jnp.zeros(1, free.dtype)]) if self.free_time else free
 
     def control_points(self, theta: Array) -> Array:
         free, T = self.unpack(theta)
