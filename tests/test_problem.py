@@ -172,10 +172,11 @@ def test_closed_chain_cost_hessian_shares_terms_exactly(four_bar):
                                       weight=[1.0, 3.0], applied_torques={"coupler": 0.3})
     p = lie_opt.MinEffortProblem(four_bar, [0.0], [0.5], 1.0, 7, dynamics=dyn, weight=[1.0, 3.0])
     theta = p.initial_guess() + 0.05 * np.random.default_rng(2).normal(size=p.num_params)
-    _, g, H = jax.jit(lambda th: p.cost_grad_hessian(th))(theta)
+    cgh = jax.jit(lambda th: p.cost_grad_hessian(th))
+    _, _, H = cgh(theta)
     assert_close(H, jax.jit(jax.hessian(p.cost))(theta), "closed_analytic_vs_autodiff",
                  "cost Hessian vs jax.hessian(cost)")
-    grad = jax.jit(lambda th: p.cost_and_grad(th)[1])
+    grad = lambda th: cgh(th)[1]  # the analytic gradient, from the same compiled program
     h = 1e-6
     fd = np.stack([(grad(theta + h * e) - grad(theta - h * e)) / (2 * h) for e in np.eye(theta.size)])
     assert_close(H, fd, "finite_difference", "cost Hessian vs central differences of the gradient")

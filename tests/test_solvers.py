@@ -408,6 +408,13 @@ def _central(f, x):
     return np.stack([(f(x + FD_H * e) - f(x - FD_H * e)) / (2 * FD_H) for e in np.eye(x.size)], -1)
 
 
+def _grad_and_resolve_fd(f, x):
+    """jax.grad of a scalar f at x, and central differences of f's values from re-solves; both
+    from one compiled value_and_grad program (the values are its primal outputs)."""
+    vg = jax.jit(jax.value_and_grad(f))
+    return np.asarray(vg(x)[1]), _central(lambda p: vg(p)[0], x)
+
+
 def test_grad_of_the_optimal_effort_matches_finite_differences_of_re_solves(two_link, lift):
     """p = (goal (2,), duration, mass scale of link 2, length of link 1): grad J*(p)."""
     model, problem = two_link, lift
@@ -419,8 +426,7 @@ def test_grad_of_the_optimal_effort_matches_finite_differences_of_re_solves(two_
         return lie_opt.solve(pr, "newton", gtol=1e-12, atol=1e-9, throw=False).cost
 
     p0 = np.array([PI / 2, 0.0, 1.0, 1.0, float(model.home[1, 0, 3])])
-    grad = np.asarray(jax.jit(jax.grad(optimal_effort))(p0))
-    fd = _central(jax.jit(optimal_effort), p0)
+    grad, fd = _grad_and_resolve_fd(optimal_effort, p0)
     assert_close(grad, fd, "implicit_vs_resolve_fd", "grad of the optimal effort")
     assert np.all(np.abs(grad) > 1.0)  # every parameter matters here: not a vacuous match
 
@@ -453,8 +459,7 @@ def test_grad_through_a_closed_chain_solve():
         return lie_opt.solve(pr, gtol=1e-12, atol=1e-10, throw=False).cost
 
     p0 = np.array([0.6, float(model.home[link, axis, 3])])
-    grad = np.asarray(jax.jit(jax.grad(optimal_effort))(p0))
-    fd = _central(jax.jit(optimal_effort), p0)
+    grad, fd = _grad_and_resolve_fd(optimal_effort, p0)
     assert_close(grad, fd, "implicit_vs_resolve_fd", "closed chain: goal and crank length")
 
 
