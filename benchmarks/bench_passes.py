@@ -4,6 +4,7 @@ can be set against the device's FLOP and memory-bandwidth limits.
 
     python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
            [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
+           [--walk auto|loop|scan]
 
 Each pass is jit(vmap(pass)) over ``batch`` random states (|q|, |qd|, |qdd| <= 1); time is the
 median of repeated calls after compilation; FLOPs and bytes come from the compiled program's
@@ -35,6 +36,8 @@ def main(argv=None) -> int:
     ap.add_argument("--models", nargs="+", default=["random_chain_2", "random_chain_7", "random_chain_14",
                                                      "random_chain_28", "random_chain_64"])
     ap.add_argument("--store", default=None, help="an export-models folder (machines without mujoco)")
+    ap.add_argument("--walk", choices=("auto", "loop", "scan"), default="auto",
+                    help="the models' tree_walk (default: each model's own, 'auto')")
     args = ap.parse_args(argv)
     jax = common.setup_jax(args.device, args.dtype)
     import jax.numpy as jnp
@@ -46,6 +49,7 @@ def main(argv=None) -> int:
     rows = []
     for name in args.models:
         model = store.get(name)
+        model = model if args.walk == "auto" else model.replace(tree_walk=args.walk)
         n = model.n
         fns = {
             "id": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics(model, q, qd, qdd),
@@ -71,7 +75,7 @@ def main(argv=None) -> int:
             sec = t["run"]["median"]
             flops = float(cost.get("flops", float("nan"))) / args.batch
             nbytes = float(cost.get("bytes accessed", float("nan"))) / args.batch
-            row = dict(model=name, n=n, quantity=quantity, batch=args.batch, dtype=args.dtype,
+            row = dict(model=name, n=n, quantity=quantity, batch=args.batch, dtype=args.dtype, walk=args.walk,
                        platform=jax.devices()[0].platform, device=str(jax.devices()[0].device_kind),
                        compile_s=round(compile_s, 2), time_per_call_s=sec, states_per_s=args.batch / sec,
                        flops_per_state=flops, bytes_per_state=nbytes,
