@@ -119,6 +119,32 @@ def test_line_search_reports_failure_when_no_decrease_exists():
     assert not bool(ok)
 
 
+def test_a_stopped_member_takes_no_line_search_trials_in_a_vmapped_batch():
+    """Two members under vmap: one active with a step accepted at the first trial, one stopped
+    whose every trial would fail (NaN cost, as after a NaN start). The batch's loop takes one
+    trial, not max_steps: the stopped member neither runs nor prolongs it."""
+    trials = []
+
+    def f(x):
+        jax.debug.callback(lambda: trials.append(1))  # once per trial of the batched loop
+        return jnp.sum(x**2)
+
+    x = jnp.array([[1.0, -2.0], [jnp.nan, 0.0]])
+    d = -x
+    J = jnp.sum(x**2, -1)
+    slope = -jnp.sum(x * x, -1)
+    run = jax.jit(jax.vmap(lambda x, J, s, d, act: backtrack(f, x, J, s, d, jnp.array(1.0), 30, active=act)))
+    a, Ja, ok = run(x, J, slope, d, jnp.array([True, False]))
+    jax.effects_barrier()
+    assert len(trials) == 1
+    assert bool(ok[0]) and bool(ok[1]) and float(a[1]) == 1.0
+    assert float(Ja[0]) == 0.0 and np.isnan(float(Ja[1]))  # the stopped member's J, untouched
+    trials.clear()
+    run(x, J, slope, d, jnp.array([True, True]))
+    jax.effects_barrier()
+    assert len(trials) == 30  # the NaN member, active, runs out the trials
+
+
 # ------------------------------------------------------------------ statuses at the edges
 def test_problem_started_at_its_optimum_converges_at_iteration_zero(lift, newton_solution):
     again = lie_opt.solve(lift, init=newton_solution.params)

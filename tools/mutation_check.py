@@ -50,6 +50,11 @@ MUTATIONS: dict[str, Mutation] = {
         "lam_mod = jnp.maximum(jnp.abs(lam), floor)",
         "lam_mod = jnp.abs(lam) + 1.0",
         (T + "test_solvers.py",)),
+    "backtrack_ignores_active": Mutation(  # a stopped batch member keeps the line search going
+        S + "solvers.py",
+        "(0, alpha0, J, ~jnp.asarray(active))",
+        "(0, alpha0, J, jnp.zeros((), bool))",
+        (T + "test_solvers.py",)),
     "newton_floor/quadratic_convergence": Mutation(
         S + "solvers.py",
         "lam_mod = jnp.maximum(jnp.abs(lam), floor)",

@@ -192,9 +192,13 @@ def _converged(J, gnorm, gtol, atol):
     return gnorm <= atol + gtol * jnp.abs(J)
 
 
-def backtrack(f, theta, J, slope, d, alpha0, max_steps, c1=1e-4, shrink=0.5):
+def backtrack(f, theta, J, slope, d, alpha0, max_steps, c1=1e-4, shrink=0.5, active=True):
     """Armijo backtracking: the largest alpha0 * shrink^k (k < max_steps) with
-    f(theta + a d) <= J + c1 a slope (+ a few ulps of J); returns (a, f(theta + a d), ok)."""
+    f(theta + a d) <= J + c1 a slope (+ a few ulps of J); returns (a, f(theta + a d), ok).
+
+    ``active`` False takes no trial and returns (alpha0, J, True): under vmap a member that has
+    stopped (converged, or a NaN start whose every trial would fail) must not keep the batch's
+    loop running for max_steps trials."""
 
     def cond(c):
         k, a, Ja, ok = c
@@ -210,7 +214,7 @@ def backtrack(f, theta, J, slope, d, alpha0, max_steps, c1=1e-4, shrink=0.5):
         ok = jnp.isfinite(Ja) & (Ja <= J + c1 * a * slope + slack)
         return k + 1, a, Ja, ok
 
-    k, a, Ja, ok = jax.lax.while_loop(cond, body, (0, alpha0, J, False))
+    k, a, Ja, ok = jax.lax.while_loop(cond, body, (0, alpha0, J, ~jnp.asarray(active)))
     return a, Ja, ok
 
 
@@ -235,21 +239,23 @@ def bfgs_update(Hinv: Array, s: Array, y: Array, first: Array) -> Array:
 
 
 # ------------------------------------------------------------------------------ the methods
-# Each returns (step, step length, accepted, line-search state) at the evaluated point x.
-def _newton_step(ctx: _Context, x: Point, s: SolverState):
+# Each returns (step, step length, accepted, line-search state) at the evaluated point x;
+# ``running`` is False for a problem that has stopped (its step is discarded).
+def _newton_step(ctx: _Context, x: Point, s: SolverState, running: Array):
     d = modified_newton_direction(x.hessian, x.grad, 1e-10)
-    a, _, ok = backtrack(ctx.f, x.theta, x.cost, x.grad @ d, d, jnp.ones_like(x.cost), ctx.max_ls)
+    a, _, ok = backtrack(ctx.f, x.theta, x.cost, x.grad @ d, d, jnp.ones_like(x.cost), ctx.max_ls,
+                         active=running)
     return a * d, a, ok, s.linesearch
 
 
-def _steepest_descent_step(ctx: _Context, x: Point, s: SolverState):
+def _steepest_descent_step(ctx: _Context, x: Point, s: SolverState, running: Array):
     d = -x.grad
     a0 = jnp.minimum(2.0 * s.step_size, 1e6)
-    a, _, ok = backtrack(ctx.f, x.theta, x.cost, x.grad @ d, d, a0, ctx.max_ls)
+    a, _, ok = backtrack(ctx.f, x.theta, x.cost, x.grad @ d, d, a0, ctx.max_ls, active=running)
     return a * d, a, ok, s.linesearch
 
 
-def _bfgs_step(ctx: _Context, x: Point, s: SolverState):
+def _bfgs_step(ctx: _Context, x: Point, s: SolverState, running: Array):
     """Strong-Wolfe zoom line search (optax) along -Hinv g; Armijo backtracking along the same
     direction where the zoom finds no decrease (it can miss within max_ls steps near the optimum)."""
     import optax
@@ -263,7 +269,7 @@ def _bfgs_step(ctx: _Context, x: Point, s: SolverState):
     a_bt, _, bt_ok = jax.lax.cond(
         zoom_ok,
         lambda: (jnp.zeros_like(J), J, jnp.ones((), bool)),
-        lambda: backtrack(ctx.f, theta, J, g @ d, d, jnp.ones_like(J), ctx.max_ls),
+        lambda: backtrack(ctx.f, theta, J, g @ d, d, jnp.ones_like(J), ctx.max_ls, active=running),
     )
     step = jnp.where(zoom_ok, step, a_bt * d)
     a = jnp.linalg.norm(step) / jnp.maximum(jnp.linalg.norm(d), 1e-300)
@@ -315,9 +321,10 @@ def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter
         if method == "bfgs":
             Hinv = jnp.where(k > 0, bfgs_update(Hinv, x.theta - s.prev_theta, x.grad - s.grad, k == 1), Hinv)
         s = s._replace(inv_hessian=Hinv)
+        running = status == Status.RUNNING
         step, a, ok, ls_state = jax.lax.cond(
-            status == Status.RUNNING,
-            lambda: _STEPS[method](ctx, x, s),
+            running,
+            lambda: _STEPS[method](ctx, x, s, running),
             lambda: (jnp.zeros_like(x.theta), jnp.zeros_like(x.cost), jnp.ones((), bool), s.linesearch),
         )
         status = jnp.where((status == Status.RUNNING) & ~ok, Status.LINE_SEARCH_FAILED, status)
