@@ -8,6 +8,10 @@ line-search trial (``cost``) and the Newton direction's eigendecomposition (``ei
 
     python benchmarks/bench_batch_profile.py --out FILE.json [--device cpu|gpu] [--dtype float64]
            [--models two_link random_chain_7] [--batch 256 4096] [--store benchmarks/results/models]
+           [--nan-starts K]
+
+``--nan-starts K``: the first K members start from NaN (they stop at once with NON_FINITE), to
+measure what stopped members cost the others.
 
 "overhead" = iteration time / (evaluation + trial + eigh time): what the solver loop (line-search
 while-loop under vmap, bookkeeping, history) adds to the arithmetic it needs.
@@ -33,6 +37,7 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", nargs="+", type=int, default=[256])
     ap.add_argument("--max-iter", type=int, default=20)
     ap.add_argument("--store", default=None)
+    ap.add_argument("--nan-starts", type=int, default=0)
     args = ap.parse_args(argv)
     jax = common.setup_jax(args.device, args.dtype)
     import jax.numpy as jnp
@@ -48,19 +53,20 @@ def main(argv=None) -> int:
         lim = np.pi if name == "two_link" else 0.5
         for B in args.batch:
             starts, goals = np.random.default_rng(1000 + B).uniform(-lim, lim, (2, B, n))
+            starts[: args.nan_starts] = np.nan
             call = lambda: lie_opt.solve_batch(prob, starts, goals, method="newton", max_iter=args.max_iter,
                                                gtol=gtol)
             t_solve = common.time_fn(call, repeats=3, budget_s=30.0, min_repeat_s=0.0)["run"]["median"]
             res = call()
             iters = int(np.max(np.asarray(res.iterations)))
-            thetas = jnp.asarray(np.asarray(res.params))
+            thetas = jnp.asarray(np.nan_to_num(np.asarray(res.params)))
             pieces = {
                 "cost_grad_hessian": (jax.vmap(lambda th: prob.cost_grad_hessian(th)), thetas),
                 "cost (one line-search trial)": (jax.vmap(prob.cost), thetas),
                 "eigh (Newton direction)": (jax.vmap(jnp.linalg.eigh),
                                             jnp.broadcast_to(jnp.eye(P) + 0.1, (B, P, P))),
             }
-            row = dict(model=name, n=n, params=P, batch=B, dtype=args.dtype, platform=jax.devices()[0].platform,
+            row = dict(model=name, n=n, params=P, batch=B, dtype=args.dtype, nan_starts=args.nan_starts, platform=jax.devices()[0].platform,
                        device=str(jax.devices()[0].device_kind), solve_s=t_solve, iterations_max=iters,
                        iteration_s=t_solve / max(iters, 1), pieces={})
             for label, (f, x) in pieces.items():
@@ -74,7 +80,7 @@ def main(argv=None) -> int:
             row["overhead"] = row["iteration_s"] / need
             row["flops_per_member_iteration"] = sum(p["flops_per_member"] for p in row["pieces"].values())
             rows.append(row)
-            print(f"{name} B={B} {args.dtype}: solve {t_solve * 1e3:.1f} ms / {iters} iterations = "
+            print(f"{name} B={B} ({args.nan_starts} NaN starts) {args.dtype}: solve {t_solve * 1e3:.1f} ms / {iters} iterations = "
                   f"{row['iteration_s'] * 1e3:.2f} ms per iteration; needed work "
                   + ", ".join(f"{k} {v['time_s'] * 1e3:.2f} ms ({v['flops_per_member']:.3g} FLOP/member)"
                               for k, v in row["pieces"].items())

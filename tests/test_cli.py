@@ -82,3 +82,17 @@ def test_solve_bad_arguments_are_clear_errors(tmp_path, argv, message):
     with pytest.raises(SystemExit) as e:
         cli.main([*argv, "--out", tmp_path])
     assert message in str(e.value)
+
+
+def test_commands_trace_the_walks_of_larger_models_as_scans():
+    """A command solves once, so models beyond SCAN_BEYOND links get scanned walks (faster to
+    compile); smaller models and a walk the model asks for are left as they are."""
+    import lie_opt
+    from lie_opt.models.generators import random_chain_xml
+
+    SCAN_BEYOND, one_off = cli.SCAN_BEYOND, cli.one_off
+    small = lie_opt.load_mjcf(random_chain_xml(SCAN_BEYOND, seed=0))
+    large = lie_opt.load_mjcf(random_chain_xml(SCAN_BEYOND + 1, seed=0))
+    assert one_off(small).tree_walk == "auto"
+    assert one_off(large).tree_walk == "scan"
+    assert one_off(large.replace(tree_walk="loop")).tree_walk == "loop"

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 import lie_opt
 from lie_opt import autodiff as AD
 from lie_opt._src import derivatives as D
-from lie_opt._src.tree import auto_threshold
+from lie_opt._src.tree import AUTO_SCAN_THRESHOLD
 from lie_opt.models.generators import branched_tree_xml, random_chain_xml
 
 from tolerances import assert_close
@@ -135,7 +135,7 @@ def _batched(kind: str, mode: str, full: bool):
 
 
 def _resolve(mode: str, n: int) -> str:
-    return mode if mode != "auto" else ("scan" if n > auto_threshold() else "loop")
+    return mode if mode != "auto" else ("scan" if n > AUTO_SCAN_THRESHOLD else "loop")
 
 
 def analytic(m, args, full=False, mode="auto"):

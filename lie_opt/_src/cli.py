@@ -129,11 +129,22 @@ def _save_npz(path, res, T, num=201):
     )
 
 
+# A command solves one problem once, so it asks for the walk that compiles fastest: beyond this
+# many links the tree walks are traced as lax.scan (20-50 % less compile time for one solve, the
+# same run time: benchmarks/results/tree_walk_cpu/). Library calls keep the model's own walk.
+SCAN_BEYOND = 5
+
+
+def one_off(model):
+    """The model with its tree walks as ``lax.scan`` beyond SCAN_BEYOND links (if "auto")."""
+    return model.replace(tree_walk="scan") if model.tree_walk == "auto" and model.n > SCAN_BEYOND else model
+
+
 def _cmd_run(args) -> int:
     from .problem import MinEffortProblem
 
     case = _load_case(args.case)
-    problem = MinEffortProblem(case["model"], case["start"], case["goal"], case["duration"],
+    problem = MinEffortProblem(one_off(case["model"]), case["start"], case["goal"], case["duration"],
                                int(case["num_control_points"]), **case["closed_kwargs"])
     return _solve_and_save(args.case, problem, args, dict(case=args.case))
 
@@ -185,7 +196,7 @@ def _cmd_solve(args) -> int:
 
     from .problem import MinEffortProblem
 
-    model = _load_model(args.model)
+    model = one_off(_load_model(args.model))
     if not args.duration > 0:
         raise SystemExit(f"lie-opt: --duration must be > 0, got {args.duration}")
     limited = bool(np.any(np.isfinite(np.asarray(model.joint_range))))

@@ -116,7 +116,7 @@ class Model:
     it and its fixed frame there, so wrenches and closures can be given per body.
     ``tree_walk`` ("auto", "loop" or "scan", static) says how the recursions are traced: an
     unrolled loop (fast to run) or a ``lax.scan`` over links (compile time independent of n);
-    "auto" unrolls up to 5 links on the CPU and up to 16 on other backends.
+    "auto" unrolls up to 16 links.
     """
 
     parents: tuple[int, ...] = static_field()

@@ -4,7 +4,7 @@
 ``backward_walk`` visits leaves-to-root, each seeing the sum of what its children sent it.
 Both run either as a static Python loop (fastest to run for small trees; XLA sees straight-line
 code) or as a ``lax.scan`` over links (compile time independent of n), as the model's static
-``tree_walk`` field says ("loop", "scan", or "auto": loop up to :func:`auto_threshold` links).
+``tree_walk`` field says ("loop", "scan", or "auto": loop up to ``AUTO_SCAN_THRESHOLD`` links).
 """
 
 from __future__ import annotations
@@ -22,23 +22,17 @@ PyTree = Any
 
 WALKS = ("auto", "loop", "scan")
 # "auto": Python loop up to this many links, lax.scan beyond (compile time grows with an
-# unrolled loop). On the CPU a solve's program compiles 20-50 % faster as a scan from about
-# six links on, and runs as fast within the machine's spread (benchmarks/results/tree_walk_cpu/);
-# on accelerators, where it is not measured, the unrolled loop is kept up to 16 links.
+# unrolled loop). A single solve's program compiles 20-50 % faster as a scan from about six
+# links on and runs as fast, but a CPU batch of 256 solves of a 7-link chain runs 1.5x slower
+# scanned (benchmarks/results/tree_walk_cpu/); so "auto" keeps the loop, and one-off solves
+# (the command line) ask for the scan.
 AUTO_SCAN_THRESHOLD = 16
-AUTO_SCAN_THRESHOLD_CPU = 5
-
-
-def auto_threshold(backend: str | None = None) -> int:
-    """The most links that ``tree_walk="auto"`` unrolls on ``backend`` (default: JAX's)."""
-    backend = jax.default_backend() if backend is None else backend
-    return AUTO_SCAN_THRESHOLD_CPU if backend == "cpu" else AUTO_SCAN_THRESHOLD
 
 
 def uses_scan(model: "Model") -> bool:
     """Whether the model's walks are traced as ``lax.scan`` (else as an unrolled loop)."""
     mode, n = model.tree_walk, model.n
-    return mode == "scan" or (mode == "auto" and n > auto_threshold())
+    return mode == "scan" or (mode == "auto" and n > AUTO_SCAN_THRESHOLD)
 
 
 def _index(tree: PyTree, i) -> PyTree:
