@@ -17,6 +17,12 @@ from tolerances import TOL, assert_close
 ROWER_KW = dict(independent=models.ROWER_INDEPENDENT, applied_torques={"oar_pivot": -40.0})
 
 
+def _rower():
+    """The rower with its walks as lax.scan: 11 links compile faster so (both walks give the same
+    numbers: tests/test_derivatives.py and test_dynamics.py compare them)."""
+    return models.rower().replace(tree_walk="scan")
+
+
 def _states(rng, dyn, num, scale=0.3):
     na = dyn.num_coordinates
     ref = np.asarray(dyn.reference)[list(dyn.independent)]
@@ -51,7 +57,7 @@ def _closure_checks(dyn):
 @pytest.mark.parametrize("name", ["four_bar", "closed_chain", "rower"])
 def test_closure_solve_and_differentiated_constraints(name, four_bar):
     model, kw = {"four_bar": (four_bar, {}), "closed_chain": (models.closed_chain(), {}),
-                 "rower": (models.rower(), ROWER_KW)}[name]
+                 "rower": (_rower(), ROWER_KW)}[name]
     dyn = closed.ClosedChainDynamics(model, **kw)
     assert len(dyn.rows) == len(dyn.dependent)
     st, h, vel, acc, dJ = _closure_checks(dyn)(*_states(np.random.default_rng(1), dyn, 6))
@@ -118,7 +124,7 @@ def test_rower_torques_balance_virtual_work_with_minimum_weighted_norm(weighted)
     S_A^T tau_A = b, leave a residual tau_red - tau_applied - E_A tau_A in the range of J^T
     (virtual work: least squares), and equal the minimum-W-norm solution (KKT solve and lstsq)
     for the test's W: the case study's identity, and a diagonal W of the test's own."""
-    model = models.rower()
+    model = _rower()
     Wd = np.array([1.0, 2.0, 0.5, 3.0, 1.5, 0.8, 2.2]) if weighted else np.ones(7)
     dyn = closed.ClosedChainDynamics(model, weight=Wd, **ROWER_KW)
     applied = np.zeros(model.n)
@@ -182,7 +188,7 @@ def test_torque_derivatives_analytic_autodiff_fd(case, arm, four_bar):
     if case == "arm":
         dyn, W = closed.ClosedChainDynamics(arm), np.eye(3)
     elif case == "rower":
-        dyn, W = closed.ClosedChainDynamics(models.rower(), **ROWER_KW), np.eye(7)
+        dyn, W = closed.ClosedChainDynamics(_rower(), **ROWER_KW), np.eye(7)
     else:  # crank and rocker both actuated, 1 dof, weighted, with an applied torque
         dyn = closed.ClosedChainDynamics(four_bar.replace(actuated=(0, 2)), independent=("crank",),
                                          weight=[1.0, 3.0], applied_torques={"coupler": 0.3})
