@@ -8,7 +8,7 @@ line-search trial (``cost``) and the Newton direction's eigendecomposition (``ei
 
     python benchmarks/bench_batch_profile.py --out FILE.json [--device cpu|gpu] [--dtype float64]
            [--models two_link random_chain_7] [--batch 256 4096] [--store benchmarks/results/models]
-           [--nan-starts K]
+           [--nan-starts K] [--method newton|bfgs]
 
 ``--nan-starts K``: the first K members start from NaN (they stop at once with NON_FINITE), to
 measure what stopped members cost the others.
@@ -38,6 +38,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iter", type=int, default=20)
     ap.add_argument("--store", default=None)
     ap.add_argument("--nan-starts", type=int, default=0)
+    ap.add_argument("--method", choices=("newton", "bfgs"), default="newton")
     args = ap.parse_args(argv)
     jax = common.setup_jax(args.device, args.dtype)
     import jax.numpy as jnp
@@ -54,7 +55,7 @@ def main(argv=None) -> int:
         for B in args.batch:
             starts, goals = np.random.default_rng(1000 + B).uniform(-lim, lim, (2, B, n))
             starts[: args.nan_starts] = np.nan
-            call = lambda: lie_opt.solve_batch(prob, starts, goals, method="newton", max_iter=args.max_iter,
+            call = lambda: lie_opt.solve_batch(prob, starts, goals, method=args.method, max_iter=args.max_iter,
                                                gtol=gtol)
             t_solve = common.time_fn(call, repeats=3, budget_s=30.0, min_repeat_s=0.0)["run"]["median"]
             res = call()
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
                 "eigh (Newton direction)": (jax.vmap(jnp.linalg.eigh),
                                             jnp.broadcast_to(jnp.eye(P) + 0.1, (B, P, P))),
             }
-            row = dict(model=name, n=n, params=P, batch=B, dtype=args.dtype, nan_starts=args.nan_starts, platform=jax.devices()[0].platform,
+            row = dict(model=name, n=n, params=P, batch=B, dtype=args.dtype, nan_starts=args.nan_starts, method=args.method, platform=jax.devices()[0].platform,
                        device=str(jax.devices()[0].device_kind), solve_s=t_solve, iterations_max=iters,
                        iteration_s=t_solve / max(iters, 1), pieces={})
             for label, (f, x) in pieces.items():
@@ -80,7 +81,7 @@ def main(argv=None) -> int:
             row["overhead"] = row["iteration_s"] / need
             row["flops_per_member_iteration"] = sum(p["flops_per_member"] for p in row["pieces"].values())
             rows.append(row)
-            print(f"{name} B={B} ({args.nan_starts} NaN starts) {args.dtype}: solve {t_solve * 1e3:.1f} ms / {iters} iterations = "
+            print(f"{name} {args.method} B={B} ({args.nan_starts} NaN starts) {args.dtype}: solve {t_solve * 1e3:.1f} ms / {iters} iterations = "
                   f"{row['iteration_s'] * 1e3:.2f} ms per iteration; needed work "
                   + ", ".join(f"{k} {v['time_s'] * 1e3:.2f} ms ({v['flops_per_member']:.3g} FLOP/member)"
                               for k, v in row["pieces"].items())

@@ -145,6 +145,32 @@ def test_a_stopped_member_takes_no_line_search_trials_in_a_vmapped_batch():
     assert len(trials) == 30  # the NaN member, active, runs out the trials
 
 
+def test_a_stopped_member_costs_a_bfgs_batch_no_evaluations(two_link):
+    """BFGS batches: a member that stopped at once (a NaN start) adds no cost evaluation to the
+    batch (optax's zoom search included): the batch (a, b, a) and the batch (a, b, NaN start)
+    evaluate the cost equally often (counted by a zero cost term's debug callback, once per
+    batched evaluation), and a and b end the same."""
+    calls = []
+
+    def counter(t, q, qd, qdd, tau):
+        jax.debug.callback(lambda: calls.append(1))
+        return 0.0 * t
+
+    p = lie_opt.MinEffortProblem(two_link, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0, terms=(counter,))
+    goals = np.array([[PI / 2, 0.0], [1.0, -0.5], [PI / 2, 0.0]])
+    runs = []
+    for third in ([-PI / 2, 0.0], [np.nan, 0.0]):
+        starts = np.array([[-PI / 2, 0.0], [0.3, 0.1], third])
+        calls.clear()
+        r = lie_opt.solve_batch(p, starts, goals, method="bfgs")
+        jax.effects_barrier()
+        runs.append((len(calls), r))
+    (n_copy, copy), (n_nan, nan) = runs
+    assert [int(s) for s in nan.status] == [0, 0, int(Status.NON_FINITE)]
+    assert n_nan == n_copy, (n_nan, n_copy)
+    np.testing.assert_array_equal(np.asarray(nan.params)[:2], np.asarray(copy.params)[:2])
+
+
 # ------------------------------------------------------------------ statuses at the edges
 def test_problem_started_at_its_optimum_converges_at_iteration_zero(lift, newton_solution):
     again = lie_opt.solve(lift, init=newton_solution.params)

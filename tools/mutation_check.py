@@ -55,6 +55,11 @@ MUTATIONS: dict[str, Mutation] = {
         "(0, alpha0, J, ~jnp.asarray(active))",
         "(0, alpha0, J, jnp.zeros((), bool))",
         (T + "test_solvers.py",)),
+    "bfgs_zoom_ignores_stopped": Mutation(  # a stopped member's zoom search runs on NaN
+        S + "solvers.py",
+        "pick = lambda real, stand_in: jnp.where(running, real, stand_in)",
+        "pick = lambda real, stand_in: real",
+        (T + "test_solvers.py",)),
     "newton_floor/quadratic_convergence": Mutation(
         S + "solvers.py",
         "lam_mod = jnp.maximum(jnp.abs(lam), floor)",

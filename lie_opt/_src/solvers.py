@@ -182,7 +182,9 @@ def _objective(problem: MinEffortProblem, derivatives: str) -> Callable[[Array],
         return problem.cost_and_grad(theta, derivatives)
 
     def bwd(g, ct):
-        return (ct * g,)
+        # A zero cotangent gives a zero gradient even where g is not finite (a stopped batch
+        # member's stand-in line search, see _bfgs_step, selects away from f).
+        return (jnp.where(ct == 0, jnp.zeros_like(g), ct * g),)
 
     f.defvjp(fwd, bwd)
     return f
@@ -263,7 +265,16 @@ def _bfgs_step(ctx: _Context, x: Point, s: SolverState, running: Array):
     theta, J, g = x.theta, x.cost, x.grad
     d = -(s.inv_hessian @ g)
     d = jnp.where(g @ d < 0, d, -g)  # guard: never ascend
-    step, ls_state = ctx.linesearch.update(d, s.linesearch, theta, value=J, grad=g, value_fn=ctx.f)
+    # A stopped member (under vmap) searches a stand-in instead, t -> |t - e|^2 / 2 from t = 0
+    # along e, whose first trial meets the strong Wolfe conditions: it ends optax's zoom loop at
+    # once instead of running it for max_linesearch_steps (its step is discarded).
+    e = jnp.zeros_like(theta).at[0].set(1.0)
+    value_fn = lambda t: jnp.where(running, ctx.f(t), 0.5 * jnp.sum((t - e) ** 2))
+    pick = lambda real, stand_in: jnp.where(running, real, stand_in)
+    step, ls_state = ctx.linesearch.update(
+        pick(d, e), s.linesearch, pick(theta, 0.0), value=pick(J, 0.5), grad=pick(g, -e),
+        value_fn=value_fn,
+    )
     Jz = optax.tree_utils.tree_get(ls_state, "value")
     zoom_ok = jnp.isfinite(Jz) & (Jz < J)
     a_bt, _, bt_ok = jax.lax.cond(
