@@ -1,7 +1,7 @@
 """The tree walk's two tracings side by side: a Newton solve's program traced with the walks
 unrolled (``tree_walk="loop"``) and as ``lax.scan`` (``"scan"``), its compile time and warm run
-time, on the case studies, the Franka Panda and random chains. The data behind the CPU's
-``tree_walk="auto"`` threshold (``lie_opt._src.tree.auto_threshold``).
+time, on the case studies, the Franka Panda and random chains. The data behind the command
+line's scanned walks beyond 5 links (``lie_opt._src.cli.SCAN_BEYOND``).
 
     python benchmarks/bench_tree_walk.py [--cases two_link random_chain_4 ...] [--rounds 2]
                                          [--device cpu|gpu] [--out FILE.json]

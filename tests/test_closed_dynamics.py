@@ -18,8 +18,8 @@ ROWER_KW = dict(independent=models.ROWER_INDEPENDENT, applied_torques={"oar_pivo
 
 
 def _rower():
-    """The rower with its walks as lax.scan: 11 links compile faster so (both walks give the same
-    numbers: tests/test_derivatives.py and test_dynamics.py compare them)."""
+    """The rower with its walks as lax.scan, which compiles its 11 links faster (both walks give
+    the same numbers: tests/test_derivatives.py and test_dynamics.py compare them)."""
     return models.rower().replace(tree_walk="scan")
 
 
