@@ -69,6 +69,23 @@ def test_closure_solve_and_differentiated_constraints(name, four_bar):
     assert np.max(np.abs(dJ)) <= TOL["closure_derivative"], np.max(np.abs(dJ))
 
 
+def test_continuation_keeps_the_assembly_branch_of_the_reference(four_bar):
+    """Far from the reference (the crank turned by 3 rad), Newton started at the reference alone
+    jumps to the four-bar's other assembly mode; the continuation stays on the reference's branch,
+    the one that dense path tracking (400 steps along the segment) follows."""
+    def solve(steps):
+        dyn = closed.ClosedChainDynamics(four_bar, continuation_steps=steps, max_iter=100)
+        qa = jnp.asarray(np.asarray(dyn.reference)[list(dyn.independent)] + 3.0)
+        qp = jax.jit(dyn.dependent_positions)(qa)
+        h = closed.closure_residual(four_bar, dyn.assemble(qa, qp))[dyn.idx_rows]
+        assert np.max(np.abs(h)) <= TOL["closure"], (steps, np.max(np.abs(h)))  # a closed loop
+        return np.asarray(qp)
+
+    default, tracked, direct = solve(8), solve(400), solve(0)
+    assert np.max(np.abs(default - tracked)) <= TOL["closure"], (default, tracked)
+    assert np.max(np.abs(direct - tracked)) > 1.0, (direct, tracked)  # the other branch
+
+
 # ------------------------------------------------------------------ torques
 def test_redundant_virtual_work_and_minimum_norm(four_bar):
     """tau_red - tau_applied = E_A tau_A + J^T lambda (virtual work), S_A^T tau_A = b, and tau_A

@@ -113,6 +113,11 @@ MUTATIONS: dict[str, Mutation] = {
         'weight_inv=jnp.asarray(np.linalg.inv(check_weight("weight", weight, len(act))))',
         'weight_inv=jnp.asarray(check_weight("weight", weight, len(act)))',
         (T + "test_closed_dynamics.py::test_torque_derivatives_analytic_autodiff_fd",)),
+    "continuation_skipped": Mutation(  # every closure step at q_a: no path from the reference
+        S + "closed_dynamics.py",
+        "frac = jnp.minimum((k + 1) / K, 1.0) if K > 0 else 1.0",
+        "frac = 1.0",
+        (T + "test_closed_dynamics.py::test_continuation_keeps_the_assembly_branch_of_the_reference",)),
     # --- tree dynamics and derivatives
     "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
         S + "dynamics.py",

@@ -36,37 +36,32 @@ def _newton(dyn: ClosedChainDynamics, qa: Array, qp0: Array) -> Array:
     """q_p with h(q_a, q_p) = 0 on the assembly branch of the reference.
 
     Continuation first: the independent joints move from the reference to q_a in
-    ``continuation_steps`` equal steps, with one Newton step on the closure rows after each (a
+    ``continuation_steps`` equal steps, with one Newton step on the closure rows at each (a
     predictor-corrector path following, so that q_p stays on the branch connected to the reference
-    along the straight segment, and a large q_a - ref cannot jump to another assembly mode).
-    Then Newton at q_a until |h|_inf <= ``newton_tol`` (plus one polishing step) or ``max_iter`` steps.
-    Each step's inf-norm is clipped to 0.5."""
+    along the straight segment, and a large q_a - ref cannot jump to another assembly mode); the
+    last of them is at q_a. Then Newton at q_a until |h|_inf <= ``newton_tol`` (plus one polishing
+    step) or ``max_iter`` more steps. Each step's inf-norm is clipped to 0.5. Both phases are one
+    loop, so a program holds one copy of the step."""
     ref_a = dyn.reference[dyn.idx_independent]
-
-    def newton_step(qa_t, qp):
-        h, J = residual_and_jacobian(dyn.model, dyn.assemble(qa_t, qp))
-        h, J = h[dyn.idx_rows], J[dyn.idx_rows]
-        step = jnp.linalg.solve(J[:, dyn.idx_dependent], h)
-        scale = jnp.minimum(1.0, 0.5 / jnp.maximum(jnp.max(jnp.abs(step)), 1e-300))
-        step = jnp.where(jnp.all(jnp.isfinite(step)), step * scale, jnp.nan)
-        return qp - step, jnp.max(jnp.abs(h))
-
     K = dyn.continuation_steps
-    if K > 0:
-        qp0 = jax.lax.fori_loop(
-            1, K + 1, lambda k, qp: newton_step(ref_a + (k / K) * (qa - ref_a), qp)[0], qp0
-        )
 
     def cond(c):
         k, _, hn = c
-        return (k < dyn.max_iter) & (hn > dyn.newton_tol)
+        return (k < K + dyn.max_iter) & (hn > dyn.newton_tol)
 
     def body(c):
         k, qp, _ = c
-        qp_new, hn = newton_step(qa, qp)  # hn: residual BEFORE the step (=> one polishing step)
+        frac = jnp.minimum((k + 1) / K, 1.0) if K > 0 else 1.0  # step k is at ref + frac (q_a - ref)
+        h, J = residual_and_jacobian(dyn.model, dyn.assemble(ref_a + frac * (qa - ref_a), qp))
+        h, J = h[dyn.idx_rows], J[dyn.idx_rows]
+        step = jnp.linalg.solve(J[:, dyn.idx_dependent], h)
+        scale = jnp.minimum(1.0, 0.5 / jnp.maximum(jnp.max(jnp.abs(step)), 1e-300))
+        qp_new = qp - jnp.where(jnp.all(jnp.isfinite(step)), step * scale, jnp.nan)
+        # the residual at q_a BEFORE the step (=> one polishing step), inf while still on the path
+        hn = jnp.where(k + 1 < K, jnp.inf, jnp.max(jnp.abs(h)))
+        # hn = -1 marks a non-finite iterate: the loop stops and the status check reports it.
         return k + 1, qp_new, jnp.where(jnp.isfinite(jnp.sum(qp_new)), hn, -1.0)
 
-    # hn = -1 marks a non-finite iterate: the loop stops and the status check reports it.
     _, qp, _ = jax.lax.while_loop(cond, body, (0, qp0, jnp.inf))
     return qp
 
