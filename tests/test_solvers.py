@@ -411,8 +411,10 @@ SHARDING_SCRIPT = textwrap.dedent(
 
 def test_sharded_batch_equals_unsharded_on_four_cpu_devices():
     """solve_batch on 4 CPU devices simulated in a fresh process: the sharded batch (padded to a
-    multiple of 4) equals the unsharded one, in the caller's order."""
-    out = _python(SHARDING_SCRIPT, "--xla_force_host_platform_device_count=4")
+    multiple of 4) equals the unsharded one, in the caller's order. The process keeps the
+    suite's compiler flags (conftest.py)."""
+    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
+    out = _python(SHARDING_SCRIPT, flags.strip())
     assert out.returncode == 0 and "SHARDED_OK" in out.stdout, out.stderr[-3000:]
 
 
