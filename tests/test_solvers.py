@@ -518,25 +518,32 @@ def test_grad_through_a_closed_chain_solve():
 
 
 def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift):
-    """Gradients of a batch's optimal efforts are the members' solo gradients; a member that
-    failed (a NaN start: NON_FINITE) gets NaN and leaves the others finite."""
+    """The Jacobian of a batch's optimal efforts in the goals (reverse mode: one cotangent per
+    member, the others zero) is block diagonal, its blocks are the members' solo gradients; a
+    member that failed (a NaN start: NON_FINITE) gets NaN in its own column and leaves the
+    others' gradients finite."""
     problem = lift
     rng = np.random.default_rng(4)
     starts = rng.uniform(-1, 1, (3, 2))
     starts[2, 0] = np.nan
     goals = rng.uniform(-1, 1, (3, 2))
     kw = dict(gtol=1e-12, atol=1e-9)
-    batch = jax.jit(lambda g: lie_opt.solve_batch(problem, starts, g, **kw))
-    assert [int(s) for s in batch(goals).status] == [0, 0, int(lie_opt.Status.NON_FINITE)]
-    grad = np.asarray(jax.jit(jax.grad(lambda g: jnp.sum(jnp.where(
-        jnp.arange(3) < 2, batch(g).cost, 0.0))))(goals))
+
+    def costs(g):
+        r = lie_opt.solve_batch(problem, starts, g, **kw)
+        return r.cost, r.status
+
+    per_member, status = jax.jit(jax.jacobian(costs, has_aux=True))(goals)  # (3, 3, 2), (3,)
+    assert [int(s) for s in status] == [0, 0, int(lie_opt.Status.NON_FINITE)]
+    per_member = np.asarray(per_member)
     solo = jax.jit(jax.grad(lambda s, g: lie_opt.solve(
         problem.with_boundary(start=s, goal=g), throw=False, **kw).cost, argnums=1))
     for i in range(2):
-        assert_close(grad[i], solo(starts[i], goals[i]), "batch_vs_solo", f"member {i}")
-    per_member = jax.jit(jax.jacobian(lambda g: batch(g).cost))(goals)  # (3, 3, 2)
-    assert np.all(np.isnan(np.asarray(per_member)[2, 2]))
-    assert np.all(np.isfinite(np.asarray(per_member)[:2, :2]))
+        assert_close(per_member[i, i], solo(starts[i], goals[i]), "batch_vs_solo", f"member {i}")
+        assert np.all(per_member[i, 1 - i] == 0.0)  # a member's effort ignores the others' goals
+        assert np.all(np.abs(per_member[i, i]) > 1.0)
+    assert np.all(np.isnan(per_member[:, 2]))
+    assert np.all(per_member[2, :2] == 0.0)
 
 
 def test_grad_with_respect_to_the_whole_problem_and_a_traced_model(two_link):
@@ -545,20 +552,21 @@ def test_grad_with_respect_to_the_whole_problem_and_a_traced_model(two_link):
     chain asks for with_model instead."""
     model = two_link
     problem = lie_opt.MinEffortProblem(model, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0, 9, weight=[1.0, 2.0])
-    effort = jax.jit(lambda p: lie_opt.solve(p, gtol=1e-12, atol=1e-9, throw=False).cost)
-    g = jax.jit(jax.grad(effort))(problem)
+    # one value_and_grad program gives the gradient and, as its values, the re-solves
+    effort = jax.jit(jax.value_and_grad(lambda p: lie_opt.solve(p, gtol=1e-12, atol=1e-9, throw=False).cost))
+    g = effort(problem)[1]
     assert isinstance(g, lie_opt.MinEffortProblem)
-    w22 = lambda w: effort(problem.with_weight(np.diag([1.0, w])))
+    w22 = lambda w: effort(problem.with_weight(np.diag([1.0, w])))[0]
     fd = (w22(2.0 + FD_H) - w22(2.0 - FD_H)) / (2 * FD_H)
     assert_close(g.weight[1, 1], fd, "implicit_vs_resolve_fd", "d J* / d W_22")
 
     def built_inside(s):
-        m = model.replace(inertias=model.inertias * s)
+        m = model.replace(inertias=model.inertias * s[0])
         p = lie_opt.MinEffortProblem(m, [-PI / 2, 0.0], [PI / 2, 0.0], 1.0, 9)
         return lie_opt.solve(p, gtol=1e-12, atol=1e-9, throw=False).cost
 
-    fd = (built_inside(1.0 + FD_H) - built_inside(1.0 - FD_H)) / (2 * FD_H)
-    assert_close(jax.grad(built_inside)(1.0), fd, "implicit_vs_resolve_fd", "traced model")
+    grad, fd = _grad_and_resolve_fd(built_inside, np.array([1.0]))
+    assert_close(grad, fd, "implicit_vs_resolve_fd", "traced model")
     closed = lie_opt.load_mjcf(four_bar_xml())
     with pytest.raises(ValueError, match="with_model"):
         jax.grad(lambda s: lie_opt.MinEffortProblem(
