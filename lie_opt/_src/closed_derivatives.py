@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from .closure import LoopFrame, jacobian_jet, loop_frames
+from .closure import jacobian_jet, loop_frames
 from .derivatives import first_order, inverse_dynamics_contracted_hessian
 
 if TYPE_CHECKING:
@@ -38,7 +38,7 @@ class FirstOrderTerms(NamedTuple):
     Jp_inv: Array  # (r, r)
     S: Array  # (n, na) qd = S qd_a
     dS: Array  # (na, n, na) dS / dq_a,i
-    frames: tuple[Array, list[LoopFrame]]  # loop_frames(model, q)
+    jet: list  # the selected rows of J's jet along (S columns, unit vectors e_l, qd), 8 entries
 
 
 def first_order_terms(dyn: "ClosedChainDynamics", qa: Array, qda: Array, qdda: Array) -> FirstOrderTerms:
@@ -47,10 +47,12 @@ def first_order_terms(dyn: "ClosedChainDynamics", qa: Array, qda: Array, qdda: A
     dep, rows = dyn.idx_dependent, dyn.idx_rows
     q, qd, qdd, J, Jp, S = dyn.kinematics(qa, qda, qdda)
     Jp_inv = jnp.linalg.inv(Jp)
-    frames = loop_frames(model, q)
-    jet = lambda *families: [X[..., rows, :] for X in jacobian_jet(model, *frames, list(families))]
-    j = jet(S.T, qd[None])  # u_i = dq / dq_a,i = S e_i; bits: 1 u_i, 2 qd
-    dJ_u, dJ_qd, d2J_uqd = j[1][:, 0], j[2][0, 0], j[3][:, 0]  # (na, r, n), (r, n), (na, r, n)
+    # One jet serves the first and the second derivatives (unused entries are dead code in a
+    # first-order program). u_i = dq / dq_a,i = S e_i; bits: 1 u_i, 2 e_l, 4 qd.
+    jet = jacobian_jet(model, *loop_frames(model, q), [S.T, jnp.eye(n, dtype=q.dtype), qd[None]])
+    jet = [X[..., rows, :] for X in jet]
+    dJ_u, dJ_qd, d2J_uqd = jet[1][:, 0, 0], jet[4][0, 0, 0], jet[5][:, 0, 0]  # (na, r, n), (r, n), (na, r, n)
+    dJ = jet[2][0, :, 0]  # (n, r, n): dJ / dq_l, so dJ[u] = sum_l u_l dJ[l]
     # dS_i = [0; -J_p^-1 dJ[u_i] S]
     dS = jnp.zeros((na, n, na), q.dtype).at[:, dep].set(-jnp.einsum("pr,irn,nk->ipk", Jp_inv, dJ_u, S))
     dqd_dqa = jnp.einsum("ink,k->ni", dS, qda)  # (n, na)
@@ -59,7 +61,7 @@ def first_order_terms(dyn: "ClosedChainDynamics", qa: Array, qda: Array, qdda: A
         -Jp_inv @ (jnp.einsum("irn,n->ri", dJ_u, qd) + dJ_qd @ S)
     )
     # d qdd / d q_a,i (qdd_a fixed), from J qdd + dJ[qd] qd = 0 differentiated along u_i:
-    dJ_dqd = jet(dqd_dqa.T)[1]  # (na, r, n): dJ[d qd / d q_a,i]
+    dJ_dqd = jnp.einsum("li,lrn->irn", dqd_dqa, dJ)  # (na, r, n): dJ[d qd / d q_a,i]
     rhs = (jnp.einsum("irn,n->ri", dJ_u, qdd) + jnp.einsum("irn,n->ri", d2J_uqd + dJ_dqd, qd)
            + dJ_qd @ dqd_dqa)
     dqdd_dq = jnp.zeros((n, na), q.dtype).at[dep].set(-Jp_inv @ rhs)
@@ -69,7 +71,7 @@ def first_order_terms(dyn: "ClosedChainDynamics", qa: Array, qda: Array, qdda: A
     r = tau_red - dyn.applied
     P = dyn.projection(S)[0]
     dP = jax.vmap(lambda dS_i: dyn.projection_jet([S, dS_i])[1])(dS)  # (na, m, n)
-    return FirstOrderTerms(q, qd, qdd, E, D_red, r, P, dP, Jp, Jp_inv, S, dS, frames)
+    return FirstOrderTerms(q, qd, qdd, E, D_red, r, P, dP, Jp, Jp_inv, S, dS, jet)
 
 
 def kinematic_curvature(dyn: "ClosedChainDynamics", t: FirstOrderTerms, g: Array, lam: Array) -> Array:
@@ -78,9 +80,8 @@ def kinematic_curvature(dyn: "ClosedChainDynamics", t: FirstOrderTerms, g: Array
     projection's curvature by its jet (docs/closed_chains.md §7)."""
     n, na = dyn.model.n, len(dyn.independent)
     q, qd, qdd, S, E, r, dS = t.q, t.qd, t.qdd, t.S, t.E, t.r, t.dS
-    rows, dep, Jp_inv = dyn.idx_rows, dyn.idx_dependent, t.Jp_inv
-    jet = jacobian_jet(dyn.model, *t.frames, [S.T, jnp.eye(n, dtype=q.dtype), qd[None]])
-    jet = [X[..., rows, :] for X in jet]  # bits: 1 s_i, 2 e_l, 4 qd
+    dep, Jp_inv = dyn.idx_dependent, t.Jp_inv
+    jet = t.jet  # bits: 1 s_i, 2 e_l, 4 qd
     dJ, dJqd = jet[2][0, :, 0], jet[6][0, :, 0]  # (n, r, n): d/dq_l of J and of dJ[qd]
     zero = jnp.zeros((2 * na, n) + dJ.shape[1:], q.dtype)  # q_a = 0 for the qd_a, qdd_a columns
     d2J = jnp.concatenate([jet[3][:, :, 0], zero])  # d2J[q_a, e_l] (3na, n, r, n)
