@@ -9,10 +9,11 @@ with the cache the first process left ("again"); then the whole command ``lie-op
 cold and again, whose solve loads the stored program on the second run.
 
     python benchmarks/bench_cold_start.py [--cases two_link closed_chain rower panda]
-                                          [--baseline DIR] [--out FILE.json]
+                                          [--baseline DIR] [--rounds R] [--out FILE.json]
 
 ``--baseline DIR``: a checkout of another version of lie_opt (e.g. ``git worktree add DIR REV``)
-whose command is timed the same way in the same run, side by side.
+measured the same way in the same run, side by side (stages and command); ``--rounds R`` repeats
+every measurement R times with the versions alternating, and the summary gives the spread.
 """
 
 from __future__ import annotations
@@ -115,26 +116,46 @@ def _run(cmd: list[str], env: dict, cwd: str | None = None) -> tuple[float, str]
     return wall, p.stdout
 
 
-def measure(case: str, baseline: str | None = None) -> dict:
+def measure(case: str, baseline: str | None = None, rounds: int = 1) -> dict:
+    """One case: per version (this checkout, then ``baseline``) and round, the stage times of a
+    cold and an again process and the whole command cold and again; the versions alternate
+    within each round, so a drift of the machine's speed falls on both alike. Every entry is a
+    list over the rounds."""
     row = dict(case=case)
-    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
-        env = dict(os.environ, LIE_OPT_CACHE_DIR=cache)
-        env.pop("LIE_OPT_NO_CACHE", None)
-        me = [sys.executable, __file__, "--child", case]
-        for label in ("cold", "again"):
-            wall, stdout = _run(me, env)
-            row[label] = dict(json.loads(stdout.strip().splitlines()[-1]), process_s=wall)
-        cli = [sys.executable, "-m", "lie_opt", *_command(case), "--method", "newton",
-               "--no-figures", "--out", out]
-        versions = [("command", env)]
-        if baseline is not None:
-            versions.append(("baseline_command", dict(env, PYTHONPATH=str(Path(baseline).resolve()))))
-        for name, env_v in versions:
-            with tempfile.TemporaryDirectory() as cli_cache:
-                env_cli = dict(env_v, LIE_OPT_CACHE_DIR=cli_cache)
-                row[f"{name}_cold_s"] = _run(cli, env_cli, out)[0]
-                row[f"{name}_again_s"] = _run(cli, env_cli, out)[0]
+    here = str(Path(__file__).resolve().parent.parent)  # this checkout, wherever lie_opt is installed
+    versions = [("", here)] + ([("baseline_", str(Path(baseline).resolve()))] if baseline else [])
+    me = [sys.executable, __file__, "--child", case]
+    for _ in range(rounds):
+        for prefix, path in versions:
+            env = dict(os.environ)
+            env.pop("LIE_OPT_NO_CACHE", None)
+            env["PYTHONPATH"] = path
+            with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+                env["LIE_OPT_CACHE_DIR"] = cache
+                for label in ("cold", "again"):
+                    wall, stdout = _run(me, env)
+                    row.setdefault(prefix + label, []).append(
+                        dict(json.loads(stdout.strip().splitlines()[-1]), process_s=wall))
+            cli = [sys.executable, "-m", "lie_opt", *_command(case), "--method", "newton",
+                   "--no-figures"]
+            with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+                env["LIE_OPT_CACHE_DIR"] = cache
+                for label in ("cold", "again"):
+                    row.setdefault(f"{prefix}command_{label}_s", []).append(
+                        _run([*cli, "--out", out], env, out)[0])
     return row
+
+
+def _summary(row: dict, prefix: str = "") -> str:
+    """One version's line: each figure as min-max over the rounds."""
+    span = lambda v: f"{min(v):5.2f}" if len(v) == 1 else f"{min(v):5.2f}-{max(v):5.2f}"
+    cold, again = row[prefix + "cold"], row[prefix + "again"]
+    get = lambda runs, key: [r.get(key, float("nan")) for r in runs]
+    return (f"trace {span(get(cold, 'trace_s'))} s  lower {span(get(cold, 'lower_s'))} s  compile "
+            f"{span(get(cold, 'compile_s'))} s (XLA defaults {span(get(cold, 'compile_default_s'))} s; "
+            f"{cold[0]['stablehlo_lines']} lines)  warm run {span([1e3 * v for v in get(cold, 'warm_run_s')])} ms"
+            f" | again: compile {span(get(again, 'compile_s'))} s | command "
+            f"{span(row[prefix + 'command_cold_s'])} -> {span(row[prefix + 'command_again_s'])} s")
 
 
 def main() -> None:
@@ -142,6 +163,8 @@ def main() -> None:
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
     ap.add_argument("--out", default=None, help="JSON file for the results")
     ap.add_argument("--baseline", default=None, help="a checkout of another lie_opt version")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="measure each version this many times, the versions alternating")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -152,17 +175,11 @@ def main() -> None:
 
     rows = []
     for case in args.cases:
-        row = measure(case, args.baseline)
+        row = measure(case, args.baseline, args.rounds)
         rows.append(row)
-        c, a = row["cold"], row["again"]
-        print(f"{case:13s} trace {c['trace_s']:5.2f} s  lower {c['lower_s']:5.2f} s  compile "
-              f"{c['compile_s']:6.2f} s (XLA defaults {c.get('compile_default_s', float('nan')):6.2f} s; "
-              f"{c['stablehlo_lines']} lines)  first {c['first_run_s']:.3f} s  warm "
-              f"{c['warm_run_s'] * 1e3:7.1f} ms (defaults {c.get('warm_run_default_s', float('nan')) * 1e3:7.1f} ms)"
-              f" | again: compile {a['compile_s']:5.2f} s | command "
-              f"{row['command_cold_s']:5.1f} -> {row['command_again_s']:5.1f} s (baseline "
-              f"{row.get('baseline_command_cold_s', float('nan')):5.1f} -> "
-              f"{row.get('baseline_command_again_s', float('nan')):5.1f} s)", flush=True)
+        print(f"{case:13s} {_summary(row)}", flush=True)
+        if args.baseline:
+            print(f"{'  baseline':13s} {_summary(row, 'baseline_')}", flush=True)
     record = dict(machine=lie_opt.machine_info(), load=os.getloadavg(), rows=rows,
                   baseline=args.baseline, command=" ".join(sys.argv),
                   time_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
