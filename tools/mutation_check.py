@@ -118,6 +118,11 @@ MUTATIONS: dict[str, Mutation] = {
         "frac = jnp.minimum((k + 1) / K, 1.0) if K > 0 else 1.0",
         "frac = 1.0",
         (T + "test_closed_dynamics.py::test_continuation_keeps_the_assembly_branch_of_the_reference",)),
+    "closed_dqd_direction_sign": Mutation(  # dJ[d qd / d q_a] with the wrong sign
+        S + "closed_derivatives.py",
+        'dJ_dqd = jnp.einsum("li,lrn->irn", dqd_dqa, dJ)',
+        'dJ_dqd = -jnp.einsum("li,lrn->irn", dqd_dqa, dJ)',
+        (T + "test_closed_dynamics.py::test_torque_derivatives_analytic_autodiff_fd",)),
     # --- tree dynamics and derivatives
     "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
         S + "dynamics.py",
