@@ -182,9 +182,10 @@ def test_closed_chain_cost_hessian_shares_terms_exactly(four_bar):
     assert_close(H, fd, "finite_difference", "cost Hessian vs central differences of the gradient")
     x = jnp.asarray([0.1, 0.4, -0.3])
     lam = jnp.asarray([0.7, -1.2])
-    tau, D, Hs = jax.jit(lambda x: dyn.torques_jacobian_and_hessian(x[:1], x[1:2], x[2:], lambda t, d: lam))(x)
-    tau2, D2 = jax.jit(lambda x: dyn.torques_and_jacobian(x[:1], x[1:2], x[2:]))(x)
-    H2 = jax.jit(lambda x: dyn.contracted_hessian(x[:1], x[1:2], x[2:], lam))(x)
+    passes = jax.jit(lambda x: (  # the shared-terms pass and the two separate ones, one program
+        dyn.torques_jacobian_and_hessian(x[:1], x[1:2], x[2:], lambda t, d: lam),
+        dyn.torques_and_jacobian(x[:1], x[1:2], x[2:]), dyn.contracted_hessian(x[:1], x[1:2], x[2:], lam)))
+    (tau, D, Hs), (tau2, D2), H2 = passes(x)
     assert_close(Hs, H2, "closed_analytic_vs_autodiff", "shared terms = separate contracted pass")
     assert_close(D, D2, "closed_analytic_vs_autodiff", "shared terms = separate first-order pass")
     assert_close(tau, tau2, "closed_analytic_vs_autodiff", "torques")
