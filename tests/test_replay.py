@@ -40,6 +40,21 @@ def test_mjx_replay_equals_mujoco(replayed, newton_solution):
     np.testing.assert_allclose(rp.q, replayed[250].q, atol=1e-10)
 
 
+def test_link_wrenches_are_replayed(lift):
+    """A motion planned against a constant wrench on link 2 (f_ext) tracks when the replay applies
+    the wrench's generalized forces at the simulated configuration (MuJoCo and MJX alike); the
+    planned torques alone, without them, miss the plan by far more (mutation
+    replay_ignores_wrenches)."""
+    F = np.zeros((2, 6))
+    F[1] = [0.0, 0.0, 0.5, 1.5, 0.0, -2.0]  # moment, force in link 2's frame
+    model = lift.dynamics.model
+    problem = lie_opt.MinEffortProblem(model, lift.start[0], lift.goal[0], 1.0, f_ext=F)
+    res = lie_opt.solve(problem, max_iter=50)
+    rp = lie_opt.replay(res, steps=250)
+    assert rp.max_error < 1e-4, rp.max_error
+    np.testing.assert_allclose(lie_opt.replay(res, "mjx", steps=250).q, rp.q, atol=1e-10)
+
+
 def test_batch_replay_equals_member_replays(lift):
     starts = np.array([[-np.pi / 2, 0.0], [-1.0, 0.5], [0.2, -0.3]])
     goals = np.array([[np.pi / 2, 0.0], [1.0, 0.0], [1.2, 0.4]])

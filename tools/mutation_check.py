@@ -123,6 +123,11 @@ MUTATIONS: dict[str, Mutation] = {
         'dJ_dqd = jnp.einsum("li,lrn->irn", dqd_dqa, dJ)',
         'dJ_dqd = -jnp.einsum("li,lrn->irn", dqd_dqa, dJ)',
         (T + "test_closed_dynamics.py::test_torque_derivatives_analytic_autodiff_fd",)),
+    "replay_ignores_wrenches": Mutation(  # the simulation leaves out the link wrenches
+        S + "replay.py",
+        "    if f_ext is None:  # nothing to add",
+        "    if True:  # nothing to add",
+        (T + "test_replay.py::test_link_wrenches_are_replayed",)),
     # --- tree dynamics and derivatives
     "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
         S + "dynamics.py",

@@ -79,7 +79,7 @@ def _fastest_rate(mj) -> float:
 
 def _drive(result: Result, steps: int):
     """(times (S+1,), planned q (S+1, n), qd0 (n,), forces (2S+1, n) on the half-step grid,
-    the f_ext forces as a function of q)."""
+    the f_ext forces as a function of q, or None without f_ext)."""
     dyn = result.problem.dynamics
     model = dyn.model
     T = result.duration()
@@ -96,9 +96,10 @@ def _drive(result: Result, steps: int):
 
     def wrench_forces(q):
         """Generalized forces of the constant link wrenches at q (ID is affine in them)."""
-        if f_ext is None:
-            return jnp.zeros_like(q)
         return inverse_dynamics(model, q, zero, zero) - inverse_dynamics(model, q, zero, zero, f_ext)
+
+    if f_ext is None:  # nothing to add: the simulation loops call no JAX program per step
+        wrench_forces = None
 
     return t, np.asarray(plan["q_all"], np.float64), np.asarray(plan["qd_all"], np.float64)[0], forces, wrench_forces
 
@@ -119,11 +120,11 @@ def _replay_mujoco(mj, q0, qd0, forces, wrench_forces, dt) -> np.ndarray:
     import mujoco
 
     d = mujoco.MjData(mj)
-    ext = jax.jit(wrench_forces)
+    ext = None if wrench_forces is None else jax.jit(wrench_forces)
 
     def accel(q, v, f):
         d.qpos[:], d.qvel[:] = q, v
-        d.qfrc_applied[:] = f + np.asarray(ext(jnp.asarray(q)))
+        d.qfrc_applied[:] = f if ext is None else f + np.asarray(ext(jnp.asarray(q)))
         mujoco.mj_forward(mj, d)
         return d.qacc.copy()
 
@@ -144,7 +145,8 @@ def _replay_mjx(mj, q0, qd0, forces, wrench_forces, dt):
         d = mjx.make_data(m)
 
         def accel(q, v, f):
-            return mjx.forward(m, d.replace(qpos=q, qvel=v, qfrc_applied=f + wrench_forces(q))).qacc
+            applied = f if wrench_forces is None else f + wrench_forces(q)
+            return mjx.forward(m, d.replace(qpos=q, qvel=v, qfrc_applied=applied)).qacc
 
         def step(state, f3):
             q, v = _rk4(accel, *state, f3, dt)
