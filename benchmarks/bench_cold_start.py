@@ -130,7 +130,7 @@ def measure(case: str, baseline: str | None = None, rounds: int = 1) -> dict:
             env = dict(os.environ)
             env.pop("LIE_OPT_NO_CACHE", None)
             env["PYTHONPATH"] = path
-            with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+            with tempfile.TemporaryDirectory() as cache:
                 env["LIE_OPT_CACHE_DIR"] = cache
                 for label in ("cold", "again"):
                     wall, stdout = _run(me, env)

@@ -42,8 +42,8 @@ def test_mjx_replay_equals_mujoco(replayed, newton_solution):
 
 def test_link_wrenches_are_replayed(lift):
     """A motion planned against a constant wrench on link 2 (f_ext) tracks when the replay applies
-    the wrench's generalized forces at the simulated configuration (MuJoCo and MJX alike); the
-    planned torques alone, without them, miss the plan by far more (mutation
+    the wrench's generalized forces at the simulated configuration (MuJoCo and MJX alike); a
+    replay that left them out would miss the plan and fail here (tools/mutation_check.py,
     replay_ignores_wrenches)."""
     F = np.zeros((2, 6))
     F[1] = [0.0, 0.0, 0.5, 1.5, 0.0, -2.0]  # moment, force in link 2's frame
