@@ -167,3 +167,38 @@ def test_a_problem_closed_over_inside_a_users_jit_is_traced_there(store, two_lin
     eager = solve()  # the eager call still stores, and agrees
     assert len(_stored(store)) == 1
     np.testing.assert_allclose(float(inside), float(eager.cost), rtol=TOL["stored_vs_traced"])
+
+
+def test_a_compiled_solve_is_the_solve_and_later_solves_reuse_it(store, two_link):
+    """The command line's compile-then-run path builds ``solve``'s own program: the same result
+    bit for bit, and a later ``solve`` of a problem of the same structure (other numbers) runs
+    it with no trace, compilation or cache read (a compiled_solve whose defaults differ from
+    solve's would fail here), giving that problem's own optimum."""
+    import jax
+
+    from lie_opt._src.solvers import compiled_solve
+
+    events = []
+    listener = lambda event, secs, **kw: events.append((event, kw.get("fun_name")))
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        p = lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 7)
+        run = compiled_solve(p, "steepest_descent", max_iter=3)
+        traced = [e for e in events if e[1] == "_solve_arrays"]
+        assert len(traced) >= 1 and _stored(store)
+        n = len(events)
+        r = run()
+        q = lie_opt.MinEffortProblem(two_link, [0.3, 0.0], [1.0, 0.2], 1.5, 7)
+        again = lie_opt.solve(q, "steepest_descent", max_iter=3, throw=False)
+        later = [e[0] for e in events[n:]]
+        assert not [e for e in later if "trace" in e or "compil" in e or "cache" in e], later
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    same = lie_opt.solve(p, "steepest_descent", max_iter=3, throw=False)
+    for a, b in [(r.params, same.params), (r.cost, same.cost), (r.iterations, same.iterations)]:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # and ``again`` is q's own solve, not p's result
+    fresh = jax.jit(lambda q: lie_opt.solve(q, "steepest_descent", max_iter=3, throw=False),
+                    compiler_options=lie_opt.compiler_options())(q)
+    np.testing.assert_allclose(np.asarray(again.params), np.asarray(fresh.params),
+                               rtol=TOL["stored_vs_traced"], atol=0)

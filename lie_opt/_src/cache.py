@@ -196,28 +196,52 @@ class StoredJit:
         return self._jits[key]
 
     def __call__(self, *args, **static):
-        if not set(static) <= set(self._static):
-            raise TypeError(f"{self._name}: keyword arguments must be static ({self._static}), "
-                            f"got {sorted(static)}")
+        self._check_static(static)
         leaves, treedef = jax.tree_util.tree_flatten(args)
         if not _at_top_level() or any(isinstance(x, jax.core.Tracer) for x in leaves):
             return self._nested(*args, **static)  # inside a user's jit, vmap or grad
-        return self._call_top_level(treedef, leaves, args, static)
+        path = self._stored_path(treedef, leaves, static)
+        if path is None:
+            return self.jit(*args, **static)
+        call = self._stored_call(path, treedef, leaves, static)
+        return self.jit(*args, **static) if call is None else call(*leaves)
 
-    def _call_top_level(self, treedef, leaves, args, static):
+    def compile(self, *args, **static) -> Callable:
+        """The program for these arguments, ready to run (loaded from the store, else traced and
+        compiled), as a function of the same positional arguments. Where the program is
+        storable, later calls with arguments of this structure, through the StoredJit or the
+        function returned, run this executable. Call at the top level (outside any trace)."""
+        self._check_static(static)
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        path = self._stored_path(treedef, leaves, static)
+        call = None if path is None else self._stored_call(path, treedef, leaves, static)
+        if call is None:
+            exe = self.jit.lower(*args, **static).compile()
+            return lambda *a: exe(*a)
+        if not isinstance(call, jax.stages.Compiled):
+            call = self._calls[path] = call.lower(*leaves).compile()
+        return lambda *a: call(*jax.tree_util.tree_leaves(a))
+
+    def _check_static(self, static: dict) -> None:
+        if not set(static) <= set(self._static):
+            raise TypeError(f"{self._name}: keyword arguments must be static ({self._static}), "
+                            f"got {sorted(static)}")
+
+    def _stored_path(self, treedef, leaves, static) -> Path | None:
+        """The program's file in the store; None where the call takes the plain jit path."""
         folder = _state["programs"]
         if (not self._store or folder is None or jax.config.jax_disable_jit
                 or not _on_default_platform(leaves)):
-            return self.jit(*args, **static)
+            return None
         try:
-            key = _fingerprint(self._name, treedef, leaves, static)
+            return folder / f"{_fingerprint(self._name, treedef, leaves, static)}.jaxexport"
         except _Unstorable:
-            return self.jit(*args, **static)
-        path = folder / f"{key}.jaxexport"
+            return None
+
+    def _stored_call(self, path: Path, treedef, leaves, static) -> Callable | None:
         if path not in self._calls:
             self._calls[path] = self._load(path, treedef, leaves, static)
-        call = self._calls[path]
-        return self.jit(*args, **static) if call is None else call(*leaves)
+        return self._calls[path]
 
     def _load(self, path: Path, treedef, leaves, static) -> Callable | None:
         """The stored program's jitted call: read from ``path``, else exported and written there;

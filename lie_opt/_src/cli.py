@@ -24,9 +24,11 @@ a per-iteration table), print a summary and write into ``--out`` (default ``resu
     rendered.mp4, .gif      the same, rendered by MuJoCo (headless: MUJOCO_GL=egl by default
                             when there is no display)
 
-Timing: each method is solved once with ``verbose=True`` (the iteration table; "1st solve" in
-the summary, compilation included), then ``--repeats`` more times (default 1) with the same
-compiled program: "wall" is the best of those.
+Timing: each method's solve program is compiled (or loaded from the cache), then run
+``--repeats`` times (default 1): "1st solve" in the summary is the time until the first solve
+returned (compilation included), "wall" the best solve's own time (with one run, the program's
+first: its one-time start-up, tens of ms for a large program, included; ``--repeats 3`` for a
+warm time).
 """
 
 from __future__ import annotations
@@ -92,26 +94,34 @@ def _cmd_robots(args) -> int:
 
 
 def _run_one(problem, method, derivatives, max_iter, repeats=1):
-    """Solve once with the iteration table (compilation included), then time ``repeats`` more
-    solves of the same compiled program. Returns (result, first-solve seconds, best seconds)."""
+    """Compile (or load) the solve program, solve with it ``repeats`` times and print the first
+    solve's iteration table. Returns (result, seconds until the program was ready plus the first
+    solve, best solve seconds)."""
     import jax
 
-    from .solvers import solve
+    from .solvers import compiled_solve, print_history
+    from .status import Status
 
-    kw = dict(method=method, derivatives=derivatives, max_iter=max_iter, throw=False)
     print(f"\n== {method} ({derivatives} derivatives, max_iter {max_iter}) ==", flush=True)
     t0 = time.perf_counter()
-    r = jax.block_until_ready(solve(problem, verbose=True, **kw))
-    first_s = time.perf_counter() - t0
-    walls = []
+    run = compiled_solve(problem, method, derivatives, max_iter=max_iter)
+    ready_s = time.perf_counter() - t0
+    walls, r = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(solve(problem, **kw))
+        r = jax.block_until_ready(run())
         walls.append(time.perf_counter() - t0)
-    print(f"first solve {first_s:.1f} s (compilation included); "
-          f"{'best of ' + str(repeats) + ' solves' if repeats > 1 else 'a solve'} after "
-          f"compilation: {min(walls) * 1e3:.1f} ms", flush=True)
-    return r, first_s, min(walls)
+    print_history(r)
+    print(f"{Status(int(r.status)).name} after {int(r.iterations)} iterations; program ready in "
+          f"{ready_s:.1f} s (compiled, or loaded from the cache); "
+          f"the solve {_runs(repeats)}: {min(walls) * 1e3:.1f} ms", flush=True)
+    return r, ready_s + walls[0], min(walls)
+
+
+def _runs(repeats: int) -> str:
+    """What the reported solve time is: the program's first run (its one-time start-up, tens
+    of ms for a large program, included) or the best of several."""
+    return f"(best of {repeats} runs)" if repeats > 1 else "(its first run, start-up included)"
 
 
 def _save_npz(path, res, T, num=201):
@@ -255,9 +265,7 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
     for method, row in rows.items():
         print(f"{method:18s} {row['iterations']:10d}  {row['status']:18s} {row['cost']:18.10f} "
               f"{row['grad_norm']:10.3e} {row['first_solve_s']:8.1f}s {row['wall_s'] * 1e3:8.1f}ms")
-    print(f"(1st solve: compilation included; wall: "
-          f"{'best of ' + str(args.repeats) + ' solves' if args.repeats > 1 else 'one solve'} "
-          "after compilation)")
+    print(f"(1st solve: compilation included; wall: the solve alone {_runs(args.repeats)})")
 
     converged = [m for m in methods if rows[m]["converged"]]
     best = min(converged or methods, key=lambda m: rows[m]["cost"])
@@ -353,7 +361,7 @@ def _parser() -> argparse.ArgumentParser:
         c.add_argument("--out", default=None, help="output directory (None: results/CASE or results/MODEL)")
         c.add_argument("--no-figures", action="store_true", help="skip the PNG and GIF figures")
         c.add_argument("--repeats", type=int, default=1,
-                       help="timed solves of each compiled program after the first (wall: their best)")
+                       help="timed solves of each compiled program (wall: their best)")
         c.add_argument("--no-cache", action="store_true",
                        help="do not use the persistent compilation cache ($LIE_OPT_CACHE_DIR, else "
                             "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")

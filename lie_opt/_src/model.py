@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .pytree import pytree_dataclass, replace, static_field
+from .pytree import device_array, pytree_dataclass, replace, static_field
 from .tree import WALKS
 
 JointKind = Literal["revolute", "prismatic"]
@@ -249,16 +249,16 @@ class Model:
             body_link=body_link,
             tree_walk=tree_walk,
             loops=tuple(loops),
-            screws=jnp.asarray(screws),
-            home=jnp.asarray(home),
-            inertias=jnp.asarray(inertias),
-            gravity=jnp.asarray(gravity),
-            body_offset=jnp.asarray(body_offset),
-            armature=jnp.asarray(armature),
-            damping=jnp.asarray(damping),
-            stiffness=jnp.asarray(stiffness),
-            springref=jnp.asarray(springref),
-            joint_range=jnp.asarray(joint_range),
+            screws=device_array(screws),
+            home=device_array(home),
+            inertias=device_array(inertias),
+            gravity=device_array(gravity),
+            body_offset=device_array(body_offset),
+            armature=device_array(armature),
+            damping=device_array(damping),
+            stiffness=device_array(stiffness),
+            springref=device_array(springref),
+            joint_range=device_array(joint_range),
             source=source,
         )
 

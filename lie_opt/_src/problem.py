@@ -26,7 +26,7 @@ from .checks import check_weight
 from .closed_dynamics import ClosedChainDynamics
 from .interface import Dynamics, check_derivatives
 from .model import Model
-from .pytree import pytree_dataclass, replace, set_fields, static_field
+from .pytree import device_array, pytree_dataclass, replace, set_fields, static_field
 from .tree_dynamics import TreeDynamics
 
 __all__ = ["MinEffortProblem", "CostTerm"]
@@ -53,7 +53,7 @@ def _boundary(name: str, value: ArrayLike, n: int) -> Array:
         raise ValueError(f"{name}: expected shape ({n},) or (3, {n}) = (q, qd, qdd), got {a.shape}")
     if not traced and not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: contains NaN or inf")
-    return jnp.asarray(a)
+    return device_array(a)
 
 
 def _duration(name: str, value: ArrayLike) -> Array:
@@ -151,10 +151,10 @@ class MinEffortProblem:
             start=_boundary("start", start, n),
             goal=_boundary("goal", goal, n),
             duration=_duration("duration", duration),
-            weight=jnp.asarray(check_weight("weight", weight, m)),
+            weight=device_array(check_weight("weight", weight, m)),
             time_weight=jnp.asarray(float(time_weight)),
-            torque_limits=jnp.asarray(torque_limits),
-            joint_range=jnp.asarray(dynamics.coordinate_range) if joint_limits else jnp.asarray(rng),
+            torque_limits=device_array(torque_limits),
+            joint_range=device_array(dynamics.coordinate_range) if joint_limits else device_array(rng),
             limit_weight=jnp.asarray(float(limit_weight)),
             terms=tuple(terms),
             free_time=bool(free_time),

@@ -60,3 +60,12 @@ def replace(obj: T, **changes: Any) -> T:
     set_fields(new, **{f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)})
     set_fields(new, **changes)
     return new
+
+
+def device_array(value: Any) -> jax.Array:
+    """``jnp.asarray(value)`` for a concrete (numpy) value, by ``jax.device_put``: it compiles
+    nothing, where ``jnp.asarray`` compiles a small program for every new shape (model and
+    problem construction would pay ~10 ms per field). Traced values go through ``jnp.asarray``."""
+    if isinstance(value, jax.core.Tracer):
+        return jax.numpy.asarray(value)
+    return jax.device_put(value)

@@ -448,16 +448,11 @@ def solve(
     inherits the caller's setting (needed under an outer jit, where the outer trace's setting
     applies).
     """
-    _check_args(method, derivatives, hessian, max_iter)
-    theta0 = problem.initial_guess() if init is None else jnp.asarray(init)
-    if theta0.shape != (problem.num_params,):
-        raise ValueError(f"init: expected shape ({problem.num_params},), got {theta0.shape}")
+    args, static = _solve_inputs(problem, method, derivatives, hessian, init, max_iter, gtol, atol,
+                                 max_linesearch_steps)
     t0 = time.perf_counter()
     with _precision(matmul_precision):
-        *out, history = _solve_arrays(problem, theta0, gtol, atol, method=method,
-                                      derivatives=derivatives, hessian=hessian,
-                                      max_iter=int(max_iter), max_ls=int(max_linesearch_steps))
-    res = Result(*out, History(*history), problem)
+        res = _as_result(problem, _solve_arrays(*args, **static))
     if isinstance(res.status, jax.core.Tracer):
         return res
     if verbose:
@@ -471,6 +466,46 @@ def solve(
             "pass throw=False to get the Result anyway"
         )
     return res
+
+
+def _solve_inputs(problem, method, derivatives, hessian, init, max_iter, gtol, atol, max_ls):
+    """The checked arguments of the solve program: (positional, static keywords)."""
+    _check_args(method, derivatives, hessian, max_iter)
+    theta0 = problem.initial_guess() if init is None else jnp.asarray(init)
+    if theta0.shape != (problem.num_params,):
+        raise ValueError(f"init: expected shape ({problem.num_params},), got {theta0.shape}")
+    return (problem, theta0, gtol, atol), dict(method=method, derivatives=derivatives, hessian=hessian,
+                                               max_iter=int(max_iter), max_ls=int(max_ls))
+
+
+def _as_result(problem: MinEffortProblem, out: tuple) -> Result:
+    *fields, history = out
+    return Result(*fields, History(*history), problem)
+
+
+def compiled_solve(
+    problem: MinEffortProblem,
+    method: str = "newton",
+    derivatives: str = "analytic",
+    *,
+    hessian: str = "exact",
+    init: Array | None = None,
+    max_iter: int = 200,
+    gtol: float = 1e-8,
+    atol: float = 0.0,
+    max_linesearch_steps: int = 40,
+    matmul_precision: str | None = "float32",
+) -> Callable[[], Result]:
+    """:func:`solve`'s program for these arguments, compiled (or loaded from the cache) now and
+    returned as a function of no arguments that runs it and returns the :class:`Result`, so a
+    caller (the command line) can time compilation and the solve apart. With the program store
+    on (:func:`~lie_opt.enable_compilation_cache`), later ``solve`` calls with arguments of the
+    same structure run the same executable. Call outside jit; bad arguments raise as in ``solve``."""
+    args, static = _solve_inputs(problem, method, derivatives, hessian, init, max_iter, gtol, atol,
+                                 max_linesearch_steps)
+    with _precision(matmul_precision):
+        run = _solve_arrays.compile(*args, **static)
+    return lambda: _as_result(problem, run(*args))
 
 
 def _batch_boundary(name: str, value, B: int | None, n: int) -> Array:

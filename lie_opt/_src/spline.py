@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
-from .pytree import pytree_dataclass, static_field
+from .pytree import device_array, pytree_dataclass, static_field
 
 __all__ = [
     "Spline",
@@ -175,11 +175,11 @@ def make_spline(num_control_points: int = 9, degree: int = 3, nodes_per_span: in
     return Spline(
         degree=degree,
         num_control_points=num_control_points,
-        knots=jnp.asarray(knots),
-        nodes=jnp.asarray(nodes),
-        weights=jnp.asarray(weights),
-        basis=jnp.asarray(basis),
-        boundary=jnp.asarray(boundary),
+        knots=device_array(knots),
+        nodes=device_array(nodes),
+        weights=device_array(weights),
+        basis=device_array(basis),
+        boundary=device_array(boundary),
     )
 
 
