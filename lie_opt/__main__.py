@@ -1,7 +1,5 @@
 """``python -m lie_opt``: the ``lie-opt`` command."""
 
-import sys
+from lie_opt._src.cli import console
 
-from lie_opt._src.cli import main
-
-sys.exit(main())
+console()

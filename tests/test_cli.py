@@ -51,6 +51,24 @@ def test_list_names_the_case_studies(capsys):
     assert "two_link" in capsys.readouterr().out
 
 
+def test_the_executable_flushes_its_output_and_keeps_exit_codes():
+    """``python -m lie_opt`` ends without interpreter teardown: what it printed into a pipe
+    (block-buffered) arrives whole, a clean run exits 0 and an error exits non-zero with its
+    message."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # buffered, as usual
+    run = lambda *argv: subprocess.run([sys.executable, "-m", "lie_opt", *argv], capture_output=True,
+                                       text=True, timeout=300, env=env)
+    listed = run("list")
+    assert listed.returncode == 0, listed.stderr[-2000:]
+    assert [line.split()[0] for line in listed.stdout.splitlines()] == list(cli._case_names())
+    bad = run("run", "no_such_case")
+    assert bad.returncode != 0 and "unknown case 'no_such_case'" in bad.stderr
+
+
 def test_unknown_case_is_a_clear_error(tmp_path):
     with pytest.raises(SystemExit) as e:
         cli.main(["run", "no_such_case", "--out", tmp_path])

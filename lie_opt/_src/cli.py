@@ -395,5 +395,17 @@ def main(argv=None) -> int:
     return _cmd_run(args) if args.command == "run" else _cmd_solve(args)
 
 
+def console() -> None:
+    """The ``lie-opt`` executable (and ``python -m lie_opt``): :func:`main`, then the process
+    ends without tearing the interpreter down, which would spend 0.2-0.4 s freeing JAX's
+    executables and buffers that the OS reclaims at once. Every output file is written and
+    closed by then; stdout and stderr are flushed first. Errors (SystemExit, exceptions) leave
+    the usual way."""
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()
