@@ -180,7 +180,10 @@ def _screw(mj, mujoco, j: int) -> np.ndarray:
 
 
 def _exp_screw(S: np.ndarray, theta: float) -> np.ndarray:
-    """exp([S] theta) (4, 4) as a numpy array (docs/spatial_algebra.md §2)."""
+    """exp([S] theta) (4, 4) as a numpy array (docs/spatial_algebra.md §2); the identity for
+    theta = 0 (a joint whose reference is zero, the usual case) without compiling exp."""
+    if theta == 0.0:
+        return np.eye(4)
     return np.asarray(_exp(np.asarray(S, dtype=np.float64) * theta))
 
 
