@@ -172,8 +172,7 @@ def test_a_problem_closed_over_inside_a_users_jit_is_traced_there(store, two_lin
 def test_a_compiled_solve_is_the_solve_and_later_solves_reuse_it(store, two_link):
     """The command line's compile-then-run path builds ``solve``'s own program: the same result
     bit for bit, and a later ``solve`` of a problem of the same structure (other numbers) runs
-    it with no trace, compilation or cache read (a compiled_solve whose defaults differ from
-    solve's would fail here), giving that problem's own optimum."""
+    it with no trace, compilation or cache read, giving that problem's own optimum."""
     import jax
 
     from lie_opt._src.solvers import compiled_solve

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import inspect
 import time
 from typing import Any, Callable, NamedTuple
 
@@ -483,27 +484,19 @@ def _as_result(problem: MinEffortProblem, out: tuple) -> Result:
     return Result(*fields, History(*history), problem)
 
 
-def compiled_solve(
-    problem: MinEffortProblem,
-    method: str = "newton",
-    derivatives: str = "analytic",
-    *,
-    hessian: str = "exact",
-    init: Array | None = None,
-    max_iter: int = 200,
-    gtol: float = 1e-8,
-    atol: float = 0.0,
-    max_linesearch_steps: int = 40,
-    matmul_precision: str | None = "float32",
-) -> Callable[[], Result]:
-    """:func:`solve`'s program for these arguments, compiled (or loaded from the cache) now and
-    returned as a function of no arguments that runs it and returns the :class:`Result`, so a
-    caller (the command line) can time compilation and the solve apart. With the program store
-    on (:func:`~lie_opt.enable_compilation_cache`), later ``solve`` calls with arguments of the
-    same structure run the same executable. Call outside jit; bad arguments raise as in ``solve``."""
-    args, static = _solve_inputs(problem, method, derivatives, hessian, init, max_iter, gtol, atol,
-                                 max_linesearch_steps)
-    with _precision(matmul_precision):
+def compiled_solve(problem: MinEffortProblem, *args: Any, **kwargs: Any) -> Callable[[], Result]:
+    """The program of ``solve(problem, *args, **kwargs)``, compiled (or loaded from the cache)
+    now and returned as a function of no arguments that runs it and returns the :class:`Result`,
+    so that a caller (the command line) can time compilation and the solve apart; ``verbose``
+    and ``throw`` do not apply. With the program store on
+    (:func:`~lie_opt.enable_compilation_cache`), later ``solve`` calls with arguments of the
+    same structure run the same executable. Call outside jit; bad arguments raise as in solve."""
+    bound = inspect.signature(solve).bind(problem, *args, **kwargs)
+    bound.apply_defaults()
+    a = bound.arguments
+    args, static = _solve_inputs(problem, a["method"], a["derivatives"], a["hessian"], a["init"],
+                                 a["max_iter"], a["gtol"], a["atol"], a["max_linesearch_steps"])
+    with _precision(a["matmul_precision"]):
         run = _solve_arrays.compile(*args, **static)
     return lambda: _as_result(problem, run(*args))
 
