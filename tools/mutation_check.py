@@ -128,6 +128,16 @@ MUTATIONS: dict[str, Mutation] = {
         "    if f_ext is None:  # nothing to add",
         "    if True:  # nothing to add",
         (T + "test_replay.py::test_link_wrenches_are_replayed",)),
+    "compiled_solve_other_program": Mutation(  # the command line's program is not solve's
+        S + "solvers.py",
+        'a["max_iter"], a["gtol"], a["atol"], a["max_linesearch_steps"])',
+        'a["max_iter"], a["gtol"], a["atol"], a["max_linesearch_steps"] - 1)',
+        (T + "test_cache.py::test_a_compiled_solve_is_the_solve_and_later_solves_reuse_it",)),
+    "executable_loses_output": Mutation(  # os._exit without flushing stdout
+        S + "cli.py",
+        "    sys.stdout.flush()\n    sys.stderr.flush()\n    os._exit(code)",
+        "    sys.stderr.flush()\n    os._exit(code)",
+        (T + "test_cli.py::test_the_executable_flushes_its_output_and_keeps_exit_codes",)),
     # --- tree dynamics and derivatives
     "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
         S + "dynamics.py",
