@@ -201,3 +201,22 @@ def test_a_compiled_solve_is_the_solve_and_later_solves_reuse_it(store, two_link
                     compiler_options=lie_opt.compiler_options())(q)
     np.testing.assert_allclose(np.asarray(again.params), np.asarray(fresh.params),
                                rtol=TOL["stored_vs_traced"], atol=0)
+
+
+def test_a_compiled_program_refuses_arguments_of_another_structure(store):
+    """``StoredJit.compile``'s function runs its own program only: arguments of another pytree
+    structure (same leaf shapes) raise instead of silently running it."""
+    import jax.numpy as jnp
+
+    from lie_opt._src.cache import stored_jit
+
+    @stored_jit()
+    def offset(d):
+        return d["a"] - d.get("b", 100.0)
+
+    x, y = jnp.ones(3), jnp.full(3, 2.0)
+    run = offset.compile({"a": x, "b": y})
+    np.testing.assert_array_equal(np.asarray(run({"a": x, "b": y})), -np.ones(3))
+    with pytest.raises(TypeError, match="structure"):
+        run({"a": x, "c": y})
+    np.testing.assert_array_equal(np.asarray(offset({"a": x, "c": y})), -99 * np.ones(3))

@@ -53,8 +53,8 @@ def test_list_names_the_case_studies(capsys):
 
 def test_the_executable_flushes_its_output_and_keeps_exit_codes():
     """``python -m lie_opt`` ends without interpreter teardown: what it printed into a pipe
-    (block-buffered) arrives whole, a clean run exits 0 and an error exits non-zero with its
-    message."""
+    (block-buffered) arrives whole and a clean run exits 0; an error (SystemExit) still exits
+    non-zero with its message."""
     import os
     import subprocess
     import sys

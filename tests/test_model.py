@@ -43,6 +43,26 @@ def _build(**changes):
     return Model.build(**args)
 
 
+def test_built_models_and_problems_own_their_numbers():
+    """A model or problem keeps the numbers it was built from when the caller's arrays change
+    afterwards (the construction must copy, not share, a numpy buffer): many builds, since
+    whether a buffer would be shared depends on its alignment."""
+    for k in range(40):
+        args = _good_arrays()
+        model = Model.build(**args)
+        start, goal = np.zeros((3, 2)), np.ones((3, 2))
+        weight, limits = np.diag([1.0, 2.0]), np.array([50.0, 60.0])
+        p = lie_opt.MinEffortProblem(model, start, goal, 1.0, 7, weight=weight, torque_limits=limits)
+        kept = [np.array(a) for a in (model.screws, model.home, model.inertias, p.start, p.goal,
+                                      p.weight, p.torque_limits)]
+        for a in (args["screws"], args["home"], args["inertias"], start, goal, weight, limits):
+            a[...] = 7.0 + k
+        now = (model.screws, model.home, model.inertias, p.start, p.goal, p.weight, p.torque_limits)
+        for name, before, after in zip(("screws", "home", "inertias", "start", "goal", "weight",
+                                        "torque_limits"), kept, now):
+            np.testing.assert_array_equal(np.asarray(after), before, err_msg=f"{name}, build {k}")
+
+
 # --------------------------------------------------------------------------------------------
 # loading
 

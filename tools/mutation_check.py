@@ -138,6 +138,16 @@ MUTATIONS: dict[str, Mutation] = {
         "    sys.stdout.flush()\n    sys.stderr.flush()\n    os._exit(code)",
         "    sys.stderr.flush()\n    os._exit(code)",
         (T + "test_cli.py::test_the_executable_flushes_its_output_and_keeps_exit_codes",)),
+    "device_array_aliases": Mutation(  # a built model shares the caller's numpy buffer
+        S + "pytree.py",
+        "    return jax.device_put(np.array(value, copy=True))",
+        "    return jax.device_put(np.asarray(value))",
+        (T + "test_model.py::test_built_models_and_problems_own_their_numbers",)),
+    "compiled_structure_unchecked": Mutation(  # a compiled program runs on any argument tree
+        S + "cache.py",
+        "            if tree != treedef:",
+        "            if False:",
+        (T + "test_cache.py::test_a_compiled_program_refuses_arguments_of_another_structure",)),
     # --- tree dynamics and derivatives
     "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
         S + "dynamics.py",

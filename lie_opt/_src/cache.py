@@ -207,20 +207,25 @@ class StoredJit:
         return self.jit(*args, **static) if call is None else call(*leaves)
 
     def compile(self, *args, **static) -> Callable:
-        """The program for these arguments, ready to run (loaded from the store, else traced and
-        compiled), as a function of the same positional arguments. Where the program is
-        storable, later calls with arguments of this structure, through the StoredJit or the
-        function returned, run this executable. Call at the top level (outside any trace)."""
+        """The program for these arguments, compiled now (from the stored program where there
+        is one, XLA's executable from the persistent cache where it has it), as a function of
+        positional arguments of the same structure, shapes and dtypes. Call at the top level
+        (outside any trace)."""
         self._check_static(static)
+        if not _at_top_level():
+            raise TypeError(f"{self._name}.compile: call outside jit, vmap and grad")
         leaves, treedef = jax.tree_util.tree_flatten(args)
         path = self._stored_path(treedef, leaves, static)
         call = None if path is None else self._stored_call(path, treedef, leaves, static)
-        if call is None:
-            exe = self.jit.lower(*args, **static).compile()
-            return lambda *a: exe(*a)
-        if not isinstance(call, jax.stages.Compiled):
-            call = self._calls[path] = call.lower(*leaves).compile()
-        return lambda *a: call(*jax.tree_util.tree_leaves(a))
+        exe = (self.jit.lower(*args, **static) if call is None else call.lower(*leaves)).compile()
+
+        def run(*a):
+            flat, tree = jax.tree_util.tree_flatten(a)
+            if tree != treedef:
+                raise TypeError(f"{self._name}: compiled for arguments of structure {treedef}, got {tree}")
+            return exe(*a) if call is None else exe(*flat)
+
+        return run
 
     def _check_static(self, static: dict) -> None:
         if not set(static) <= set(self._static):

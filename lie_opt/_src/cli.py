@@ -27,8 +27,8 @@ a per-iteration table), print a summary and write into ``--out`` (default ``resu
 Timing: each method's solve program is compiled (or loaded from the cache), then run
 ``--repeats`` times (default 1): "1st solve" in the summary is the time until the first solve
 returned (compilation included), "wall" the best solve's own time (with one run, the program's
-first: its one-time start-up, tens of ms for a large program, included; ``--repeats 3`` for a
-warm time).
+first, its one-time start-up included: 40 ms for the two-link program, 0.25-0.45 s for the
+rower's; ``--repeats 3`` for a warm time).
 """
 
 from __future__ import annotations
@@ -119,8 +119,9 @@ def _run_one(problem, method, derivatives, max_iter, repeats=1):
 
 
 def _runs(repeats: int) -> str:
-    """What the reported solve time is: the program's first run (its one-time start-up, tens
-    of ms for a large program, included) or the best of several."""
+    """What the reported solve time is: the program's first run (its one-time start-up
+    included: 40 ms for the two-link program, up to 0.25-0.45 s for the rower's) or the best of
+    several."""
     return f"(best of {repeats} runs)" if repeats > 1 else "(its first run, start-up included)"
 
 
@@ -400,8 +401,11 @@ def console() -> None:
     ends without tearing the interpreter down, which would spend 0.2-0.4 s freeing JAX's
     executables and buffers that the OS reclaims at once. Every output file is written and
     closed by then; stdout and stderr are flushed first. Errors (SystemExit, exceptions) leave
-    the usual way."""
+    the usual way, and so does every exit under a profiler or tracer (cProfile, coverage),
+    whose results are written at interpreter exit."""
     code = main()
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        sys.exit(code)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)

@@ -10,6 +10,7 @@ import dataclasses
 from typing import Any, TypeVar
 
 import jax
+import numpy as np
 
 T = TypeVar("T")
 
@@ -63,9 +64,11 @@ def replace(obj: T, **changes: Any) -> T:
 
 
 def device_array(value: Any) -> jax.Array:
-    """``jnp.asarray(value)`` for a concrete (numpy) value, by ``jax.device_put``: it compiles
-    nothing, where ``jnp.asarray`` compiles a small program for every new shape (model and
-    problem construction would pay ~10 ms per field). Traced values go through ``jnp.asarray``."""
-    if isinstance(value, jax.core.Tracer):
+    """``jnp.asarray(value)`` for a concrete value, by ``jax.device_put`` of a private numpy copy:
+    it compiles nothing, where ``jnp.asarray`` compiles a small program for every new shape
+    (model and problem construction would pay ~10 ms per field), and the copy keeps the result
+    from sharing memory with the caller's array (``device_put`` may alias a CPU buffer). Traced
+    values go through ``jnp.asarray``; jax Arrays are returned as they are."""
+    if isinstance(value, (jax.core.Tracer, jax.Array)):
         return jax.numpy.asarray(value)
-    return jax.device_put(value)
+    return jax.device_put(np.array(value, copy=True))
