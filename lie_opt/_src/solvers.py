@@ -135,7 +135,7 @@ class SolverState(NamedTuple):
       status: () int32 :class:`Status` (``RUNNING`` while iterating).
       inv_hessian: (P, P) BFGS's inverse-Hessian approximation (unused by the others).
       step_size: () the last accepted step length (steepest descent starts from twice it).
-      linesearch: optax's zoom line-search state (BFGS).
+      linesearch: optax's zoom line-search state (BFGS; None for the others).
       history: :class:`History`.
     """
 
@@ -168,7 +168,7 @@ class _Context(NamedTuple):
     derivatives: str
     hessian: str
     max_ls: int
-    linesearch: Any  # optax.GradientTransformationExtraArgs
+    linesearch: Any  # optax.GradientTransformationExtraArgs (BFGS), else None
 
 
 # ------------------------------------------------------------------------------ objectives
@@ -301,12 +301,12 @@ def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter
     """One solve as one while-loop. Each pass evaluates the current point once (J and grad J,
     with the Hessian for Newton), tests convergence there, and takes the method's step; so the
     program holds one copy of each evaluation."""
-    import optax  # imported on first trace: lie_opt's import stays light
+    zoom = None  # optax's line search: BFGS's only (imported on first trace, so that lie_opt's
+    if method == "bfgs":  # import stays light)
+        import optax
 
-    ctx = _Context(
-        problem, _objective(problem, derivatives), derivatives, hessian, max_ls,
-        optax.scale_by_zoom_linesearch(max_linesearch_steps=max_ls, initial_guess_strategy="one"),
-    )
+        zoom = optax.scale_by_zoom_linesearch(max_linesearch_steps=max_ls, initial_guess_strategy="one")
+    ctx = _Context(problem, _objective(problem, derivatives), derivatives, hessian, max_ls, zoom)
     if method == "newton":
         evaluate = lambda th: Point(th, *problem.cost_grad_hessian(th, derivatives, hessian))
     else:
@@ -318,7 +318,7 @@ def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter
         prev_theta=theta0, iteration=jnp.zeros((), jnp.int32),
         status=jnp.where(_valid_input(problem), Status.RUNNING, Status.INVALID_INPUT).astype(jnp.int32),
         inv_hessian=jnp.eye(theta0.shape[0], dtype=dtype), step_size=jnp.ones((), dtype),
-        linesearch=ctx.linesearch.init(theta0), history=History(nan, nan, nan.at[0].set(0.0)),
+        linesearch=None if zoom is None else zoom.init(theta0), history=History(nan, nan, nan.at[0].set(0.0)),
     )
 
     def body(s: SolverState) -> SolverState:
