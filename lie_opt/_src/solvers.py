@@ -301,8 +301,8 @@ def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter
     """One solve as one while-loop. Each pass evaluates the current point once (J and grad J,
     with the Hessian for Newton), tests convergence there, and takes the method's step; so the
     program holds one copy of each evaluation."""
-    zoom = None  # optax's line search: BFGS's only (imported on first trace, so that lie_opt's
-    if method == "bfgs":  # import stays light)
+    zoom = None  # optax's zoom line search, BFGS's only (optax is imported on first trace)
+    if method == "bfgs":
         import optax
 
         zoom = optax.scale_by_zoom_linesearch(max_linesearch_steps=max_ls, initial_guess_strategy="one")
