@@ -345,8 +345,9 @@ def test_batch_of_seven_joint_pairs(B):
 
 
 def test_bad_members_do_not_spoil_a_batch(lift):
-    """10% of 256 members get NaN starts or far-away goals (which exhaust the iteration budget or
-    fail otherwise); every other member's result is bit-for-bit the clean batch's."""
+    """10% of 256 members get NaN starts, far-away goals (which exhaust the iteration budget or
+    fail otherwise) or a negative duration; every other member's result is bit-for-bit the clean
+    batch's."""
     rng = np.random.default_rng(6)
     B = 256
     starts = rng.uniform(-PI, PI, (B, 2))
@@ -354,17 +355,44 @@ def test_bad_members_do_not_spoil_a_batch(lift):
     clean = lie_opt.solve_batch(lift, starts, goals, max_iter=30)
     bad = rng.choice(B, B // 10, replace=False)
     starts_bad, goals_bad = starts.copy(), goals.copy()
-    starts_bad[bad[::2]] = np.nan
-    goals_bad[bad[1::2]] = 1e4
-    dirty = lie_opt.solve_batch(lift, starts_bad, goals_bad, max_iter=30)
+    durations = np.full(B, float(lift.duration))
+    starts_bad[bad[::3]] = np.nan
+    goals_bad[bad[1::3]] = 1e4
+    durations[bad[2::3]] = -1.0
+    dirty = lie_opt.solve_batch(lift, starts_bad, goals_bad, durations, max_iter=30)
     st = np.asarray(dirty.status)
-    assert np.all(st[bad[::2]] == Status.NON_FINITE)
-    assert np.all(np.isfinite(np.asarray(dirty.cost)[bad[1::2]]))
+    assert np.all(st[bad[::3]] == Status.NON_FINITE)
+    assert np.all(np.isfinite(np.asarray(dirty.cost)[bad[1::3]]))
+    assert np.all(st[bad[2::3]] == Status.INVALID_INPUT)
+    assert np.all(np.isnan(np.asarray(dirty.cost)[bad[2::3]]))
     good = np.setdiff1d(np.arange(B), bad)
     np.testing.assert_array_equal(np.asarray(dirty.params)[good], np.asarray(clean.params)[good])
     np.testing.assert_array_equal(st[good], np.asarray(clean.status)[good])
     np.testing.assert_array_equal(np.asarray(dirty.iterations)[good],
                                   np.asarray(clean.iterations)[good])
+    _assert_pool_equals_batch(lift, starts_bad, goals_bad, durations, dirty, max_iter=30)
+
+
+def _assert_pool_equals_batch(problem, starts, goals, durations, batch, max_iter):
+    """A pool of 23 slots (B = 256 is no multiple of it) gives every member its own solve: the
+    vmapped batch's status and iteration count exactly, its parameters, cost and history to
+    rounding (both sides' matrices are batched differently), in the caller's order."""
+    pool = lie_opt.solve_batch(problem, starts, goals, durations, max_iter=max_iter, slots=23)
+    np.testing.assert_array_equal(np.asarray(pool.status), np.asarray(batch.status))
+    np.testing.assert_array_equal(np.asarray(pool.iterations), np.asarray(batch.iterations))
+    ok = np.isfinite(np.asarray(batch.cost))
+    assert_close(np.asarray(pool.params)[ok], np.asarray(batch.params)[ok], "batch_vs_solo",
+                 "pooled vs vmapped parameters")
+    assert_close(np.asarray(pool.cost)[ok] / np.asarray(batch.cost)[ok], np.ones(ok.sum()), "batch_vs_solo_cost",
+                 "pooled vs vmapped cost")
+    for field in ("cost", "grad_norm", "step"):
+        got, want = (np.asarray(getattr(r.history, field))[ok] for r in (pool, batch))
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        scale = np.nanmax(np.abs(want), axis=1, keepdims=True)
+        assert_close(np.nan_to_num(got) / scale, np.nan_to_num(want) / scale, "batch_vs_solo",
+                     f"pooled vs vmapped history.{field}")
+    assert_close(np.asarray(pool.problem.goal), np.asarray(batch.problem.goal), "lie_identity",
+                 "each member's own problem")
 
 
 # ------------------------------------------------------------------ fresh processes
@@ -517,11 +545,12 @@ def test_grad_through_a_closed_chain_solve():
     assert_close(grad, fd, "implicit_vs_resolve_fd", "closed chain: goal and crank length")
 
 
-def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift):
+@pytest.mark.parametrize("slots", [None, 2])
+def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift, slots):
     """The Jacobian of a batch's optimal efforts in the goals (reverse mode: one cotangent per
     member, the others zero) is block diagonal, its blocks are the members' solo gradients; a
     member that failed (a NaN start: NON_FINITE) gets NaN in its own column and leaves the
-    others' gradients finite."""
+    others' gradients finite; the same through a pool of two slots for the three members."""
     problem = lift
     rng = np.random.default_rng(4)
     starts = rng.uniform(-1, 1, (3, 2))
@@ -530,7 +559,7 @@ def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift
     kw = dict(gtol=1e-12, atol=1e-9)
 
     def costs(g):
-        r = lie_opt.solve_batch(problem, starts, g, **kw)
+        r = lie_opt.solve_batch(problem, starts, g, slots=slots, **kw)
         return r.cost, r.status
 
     per_member, status = jax.jit(jax.jacobian(costs, has_aux=True))(goals)  # (3, 3, 2), (3,)
@@ -615,3 +644,6 @@ def test_bad_durations_are_refused_eagerly_and_reported_per_member(lift):
     assert np.isfinite(float(r.cost[0])) and np.all(np.isnan(np.asarray(r.cost[1:])))
     with pytest.raises(ValueError, match="starts"):
         lie_opt.solve_batch(lift, np.zeros((3, 5)), goals)
+    for slots in (0, 2.5, True, "4"):
+        with pytest.raises(ValueError, match="slots"):
+            lie_opt.solve_batch(lift, starts, goals, slots=slots)

@@ -50,6 +50,26 @@ MUTATIONS: dict[str, Mutation] = {
         "lam_mod = jnp.maximum(jnp.abs(lam), floor)",
         "lam_mod = jnp.abs(lam) + 1.0",
         (T + "test_solvers.py",)),
+    "pool_skips_a_member": Mutation(  # a refilled slot takes the member after the next one
+        S + "solvers.py",
+        "idx = jnp.where(done, queued + jnp.cumsum(done) - 1, idx)",
+        "idx = jnp.where(done, queued + jnp.cumsum(done), idx)",
+        (T + "test_solvers.py::test_bad_members_do_not_spoil_a_batch",)),
+    "pool_keeps_the_old_state": Mutation(  # a refilled slot continues from its last member's state
+        S + "solvers.py",
+        "slot = _select(done, jax.vmap(fresh)(idx), slot)",
+        "slot = _select(done, jax.vmap(fresh)(idx)._replace(theta=slot.theta), slot)",
+        (T + "test_solvers.py::test_bad_members_do_not_spoil_a_batch",)),
+    "pool_advances_stopped_slots": Mutation(  # a stopped slot is evaluated and stepped again
+        S + "solvers.py",
+        "return _select(s.status == Status.RUNNING, m.advance(member(jnp.minimum(i, B - 1)), s), s)",
+        "return m.advance(member(jnp.minimum(i, B - 1)), s)",
+        (T + "test_solvers.py::test_bad_members_do_not_spoil_a_batch",)),
+    "pool_tangent_of_another_member": Mutation(  # the pool's derivative uses the wrong start
+        S + "solvers.py",
+        "dtheta, dcost = jax.vmap(one)(out[0], out[3], starts, goals, durations, *tangents[1:4])",
+        "dtheta, dcost = jax.vmap(one)(out[0], out[3], starts[::-1], goals, durations, *tangents[1:4])",
+        (T + "test_solvers.py::test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged",)),
     "backtrack_ignores_active": Mutation(  # a stopped batch member keeps the line search going
         S + "solvers.py",
         "(0, alpha0, J, ~jnp.asarray(active))",

@@ -297,32 +297,45 @@ def _valid_input(problem: MinEffortProblem) -> Array:
     return jnp.isfinite(T) & (T > 0)
 
 
-def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls):
-    """One solve as one while-loop. Each pass evaluates the current point once (J and grad J,
-    with the Hessian for Newton), tests convergence there, and takes the method's step; so the
-    program holds one copy of each evaluation."""
+class _Method(NamedTuple):
+    """One method's solve split into its parts: ``start(problem, theta0)`` -> the loop state,
+    ``advance(problem, state)`` -> the state after one pass of the loop, ``finish(problem,
+    state)`` -> the outputs. ``_iterate`` runs them as one while-loop; a pool of solver slots
+    (:func:`_pooled`) runs ``advance`` on several problems at once."""
+
+    start: Callable
+    advance: Callable
+    finish: Callable
+
+
+def _method(method, derivatives, hessian, max_iter, max_ls, gtol, atol) -> _Method:
+    """The parts of one solve (see :class:`_Method`). Each pass of the loop evaluates the current
+    point once (J and grad J, with the Hessian for Newton), tests convergence there, and takes
+    the method's step; so the program holds one copy of each evaluation."""
     zoom = None  # optax's zoom line search, BFGS's only (optax is imported on first trace)
     if method == "bfgs":
         import optax
 
         zoom = optax.scale_by_zoom_linesearch(max_linesearch_steps=max_ls, initial_guess_strategy="one")
-    ctx = _Context(problem, _objective(problem, derivatives), derivatives, hessian, max_ls, zoom)
-    if method == "newton":
-        evaluate = lambda th: Point(th, *problem.cost_grad_hessian(th, derivatives, hessian))
-    else:
-        evaluate = lambda th: Point(th, *problem.cost_and_grad(th, derivatives), None)
-    dtype = theta0.dtype
-    nan = jnp.full(max_iter + 1, jnp.nan, dtype)
-    state0 = SolverState(
-        theta=theta0, cost=jnp.full((), jnp.nan, dtype), grad=jnp.full_like(theta0, jnp.nan),
-        prev_theta=theta0, iteration=jnp.zeros((), jnp.int32),
-        status=jnp.where(_valid_input(problem), Status.RUNNING, Status.INVALID_INPUT).astype(jnp.int32),
-        inv_hessian=jnp.eye(theta0.shape[0], dtype=dtype), step_size=jnp.ones((), dtype),
-        linesearch=None if zoom is None else zoom.init(theta0), history=History(nan, nan, nan.at[0].set(0.0)),
-    )
 
-    def body(s: SolverState) -> SolverState:
-        x = evaluate(s.theta)
+    def start(problem, theta0):
+        dtype = theta0.dtype
+        nan = jnp.full(max_iter + 1, jnp.nan, dtype)
+        return SolverState(
+            theta=theta0, cost=jnp.full((), jnp.nan, dtype), grad=jnp.full_like(theta0, jnp.nan),
+            prev_theta=theta0, iteration=jnp.zeros((), jnp.int32),
+            status=jnp.where(_valid_input(problem), Status.RUNNING, Status.INVALID_INPUT).astype(jnp.int32),
+            inv_hessian=jnp.eye(theta0.shape[0], dtype=dtype), step_size=jnp.ones((), dtype),
+            linesearch=None if zoom is None else zoom.init(theta0),
+            history=History(nan, nan, nan.at[0].set(0.0)),
+        )
+
+    def advance(problem, s: SolverState) -> SolverState:
+        ctx = _Context(problem, _objective(problem, derivatives), derivatives, hessian, max_ls, zoom)
+        if method == "newton":
+            x = Point(s.theta, *problem.cost_grad_hessian(s.theta, derivatives, hessian))
+        else:
+            x = Point(s.theta, *problem.cost_and_grad(s.theta, derivatives), None)
         k = s.iteration
         gnorm = jnp.linalg.norm(x.grad)
         finite = jnp.isfinite(x.cost) & jnp.all(jnp.isfinite(x.grad))
@@ -353,11 +366,21 @@ def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter
             history=history,
         )
 
-    s = jax.lax.while_loop(lambda s: s.status == Status.RUNNING, body, state0)
-    closure = problem.dynamics.closure_status(*problem.trajectory(s.theta))
-    status = jnp.where((s.status != Status.INVALID_INPUT) & (closure != Status.CONVERGED), closure, s.status)
-    cost = jnp.where(status == Status.INVALID_INPUT, jnp.nan, s.cost)
-    return s.theta, cost, jnp.linalg.norm(s.grad), status.astype(jnp.int32), s.iteration, s.history
+    def finish(problem, s: SolverState):
+        closure = problem.dynamics.closure_status(*problem.trajectory(s.theta))
+        status = jnp.where((s.status != Status.INVALID_INPUT) & (closure != Status.CONVERGED), closure, s.status)
+        cost = jnp.where(status == Status.INVALID_INPUT, jnp.nan, s.cost)
+        return s.theta, cost, jnp.linalg.norm(s.grad), status.astype(jnp.int32), s.iteration, s.history
+
+    return _Method(start, advance, finish)
+
+
+def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls):
+    """One solve as one while-loop (the parts of :func:`_method`)."""
+    m = _method(method, derivatives, hessian, max_iter, max_ls, gtol, atol)
+    s = jax.lax.while_loop(lambda s: s.status == Status.RUNNING, lambda s: m.advance(problem, s),
+                           m.start(problem, theta0))
+    return m.finish(problem, s)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5, 6, 7, 8))
@@ -372,19 +395,92 @@ def _optimum_jvp(method, derivatives, hessian, max_iter, max_ls, primals, tangen
     exact Hessian H, and dJ* = dJ/dp . dp + grad J . dtheta* (docs/optimization.md §6). The
     initial guess and tolerances have no derivative; members that did not converge get NaN."""
     problem, theta0, gtol, atol = primals
-    dproblem = tangents[0]
     out = _optimum(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter, max_ls)
-    theta, status = out[0], out[3]
-    _, _, H = problem.cost_grad_hessian(theta, derivatives, "exact")
-    grad = lambda p: p.cost_and_grad(theta, derivatives)[1]
-    _, dgrad = jax.jvp(grad, (problem,), (dproblem,))
+    dtheta, dcost = _tangents_at_optimum(lambda p: p, (problem,), (tangents[0],), out[0], out[3],
+                                         derivatives)
+    return out, _output_tangents(out, dtheta, dcost)
+
+
+def _tangents_at_optimum(member, primals, tangents, theta, status, derivatives):
+    """(dtheta*, dJ*) of the problem ``member(*primals)`` at its optimum theta, for the tangents
+    of ``primals`` (see :func:`_optimum_jvp`); NaN unless ``status`` is CONVERGED."""
+    _, _, H = member(*primals).cost_grad_hessian(theta, derivatives, "exact")
+    grad = lambda *a: member(*a).cost_and_grad(theta, derivatives)[1]
+    _, dgrad = jax.jvp(grad, primals, tangents)
     dtheta = -jnp.linalg.solve(H, dgrad)
-    _, dcost = jax.jvp(lambda p, th: p.cost(th), (problem, theta), (dproblem, dtheta))
+    _, dcost = jax.jvp(lambda a, th: member(*a).cost(th), (primals, theta), (tangents, dtheta))
     ok = status == Status.CONVERGED
-    dtheta, dcost = jnp.where(ok, dtheta, jnp.nan), jnp.where(ok, dcost, jnp.nan)
+    return jnp.where(ok, dtheta, jnp.nan), jnp.where(ok, dcost, jnp.nan)
+
+
+def _output_tangents(out, dtheta, dcost):
+    """Tangents of a solve's outputs (theta, cost, grad_norm, status, iterations, history):
+    only theta and the cost have one."""
     float0 = lambda a: np.zeros(np.shape(a), jax.dtypes.float0)
     zeros = jax.tree_util.tree_map(jnp.zeros_like, (out[2], out[5]))
-    return out, (dtheta, dcost, zeros[0], float0(out[3]), float0(out[4]), zeros[1])
+    return (dtheta, dcost, zeros[0], float0(out[3]), float0(out[4]), zeros[1])
+
+
+def _select(mask: Array, new, old):
+    """``new`` where the (B,) ``mask`` holds, else ``old``, for every (B, ...) leaf."""
+    pick = lambda a, b: jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a, b)
+    return jax.tree_util.tree_map(pick, new, old)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(6, 7, 8, 9, 10, 11))
+def _pooled(problem, starts, goals, durations, gtol, atol, slots, method, derivatives, hessian,
+            max_iter, max_ls):
+    """The batch's solves run by a pool of ``slots`` solver slots: each pass of one while-loop
+    advances every slot by one iteration of its own problem; a slot whose problem stopped hands
+    its state to the outputs and takes the next unstarted problem. The work is the members'
+    iterations summed (plus one pass per slot at the end), not B times the slowest member's, and
+    each member's iterates are those of its own solve. Returns the outputs of :func:`_iterate`,
+    each with the leading axis B."""
+    m = _method(method, derivatives, hessian, max_iter, max_ls, gtol, atol)
+    B = starts.shape[0]
+    member = lambda i: problem.with_boundary(starts[i], goals[i], durations[i])
+
+    def fresh(i):  # the start of member i; past the last member, an empty slot (not running)
+        p = member(jnp.minimum(i, B - 1))
+        s = m.start(p, p.initial_guess())
+        return s._replace(status=jnp.where(i < B, s.status, Status.INVALID_INPUT).astype(jnp.int32))
+
+    def advance(i, s):
+        return _select(s.status == Status.RUNNING, m.advance(member(jnp.minimum(i, B - 1)), s), s)
+
+    def body(c):
+        idx, slot, out, queued = c
+        slot = jax.vmap(advance)(idx, slot)
+        done = (slot.status != Status.RUNNING) & (idx < B)
+        out = jax.tree_util.tree_map(lambda o, v: o.at[jnp.where(done, idx, B)].set(v, mode="drop"),
+                                     out, slot)
+        idx = jnp.where(done, queued + jnp.cumsum(done) - 1, idx)
+        idx = jnp.where(done & (idx >= B), B, idx)
+        slot = _select(done, jax.vmap(fresh)(idx), slot)
+        return idx, slot, out, queued + jnp.sum(done)
+
+    idx = jnp.arange(slots)
+    slot = jax.vmap(fresh)(idx)
+    out = jax.tree_util.tree_map(lambda a: jnp.zeros((B,) + a.shape[1:], a.dtype), slot)
+    _, _, out, _ = jax.lax.while_loop(lambda c: jnp.any(c[0] < B), body, (idx, slot, out, slots))
+    return jax.vmap(lambda i, s: m.finish(member(i), s))(jnp.arange(B), out)
+
+
+@_pooled.defjvp
+def _pooled_jvp(slots, method, derivatives, hessian, max_iter, max_ls, primals, tangents):
+    """Each member's tangents at its optimum (:func:`_optimum_jvp`), through its boundary values
+    and the shared problem."""
+    problem, starts, goals, durations = primals[:4]
+    out = _pooled(*primals, slots, method, derivatives, hessian, max_iter, max_ls)
+    member = lambda p, s, g, T: p.with_boundary(s, g, T)
+    dproblem = tangents[0]
+
+    def one(theta, status, s, g, T, ds, dg, dT):
+        return _tangents_at_optimum(member, (problem, s, g, T), (dproblem, ds, dg, dT), theta,
+                                    status, derivatives)
+
+    dtheta, dcost = jax.vmap(one)(out[0], out[3], starts, goals, durations, *tangents[1:4])
+    return out, _output_tangents(out, dtheta, dcost)
 
 
 def _solve(problem, theta0, method, derivatives, hessian, max_iter, gtol, atol, max_ls):
@@ -409,6 +505,15 @@ def print_history(result: Result) -> None:
     print(f"{'iter':>5}  {'cost':>16}  {'|grad|':>11}  {'step':>11}")
     for i in range(k + 1):
         print(f"{i:5d}  {h.cost[i]:16.10e}  {h.grad_norm[i]:11.4e}  {h.step[i]:11.4e}")
+
+
+def _check_slots(slots) -> int | None:
+    """``slots`` as an int >= 1 (or None); anything else raises naming it."""
+    if slots is None:
+        return None
+    if isinstance(slots, bool) or not isinstance(slots, (int, np.integer)) or slots < 1:
+        raise ValueError(f"slots: expected None or an int >= 1, got {slots!r}")
+    return int(slots)
 
 
 def _check_args(method, derivatives, hessian, max_iter):
@@ -526,6 +631,7 @@ def solve_batch(
     atol: float = 0.0,
     max_linesearch_steps: int = 40,
     devices: None | str | Mesh = None,
+    slots: int | None = None,
     matmul_precision: str | None = "float32",
 ) -> Result:
     """Solve one problem per (start, goal[, duration]) in one vmapped call; no Python loop.
@@ -544,9 +650,17 @@ def solve_batch(
     optimization.md §7) every process calls solve_batch eagerly with the same full inputs and
     gets the whole batch back as ordinary arrays.
 
+    slots: None (the default) solves all members side by side, each pass of the vmapped loop
+    costing the whole batch until its slowest member stops; an int W < B runs a pool of W
+    solver slots instead, a slot taking the next member as soon as its own stops, so the work is
+    the members' iterations summed rather than B times the most any member needs (the same
+    results; on a mesh, W slots per device). Worth it where iteration counts vary and B is
+    well above the batch size at which the device is busy (docs/optimization.md §7).
+
     matmul_precision: as in :func:`solve`.
     """
     _check_args(method, derivatives, hessian, max_iter)
+    slots = _check_slots(slots)
     nc = problem.num_coordinates
     starts = _batch_boundary("starts", starts, None, nc)
     B = starts.shape[0]
@@ -556,13 +670,14 @@ def solve_batch(
     durations = jnp.asarray(durations, float)
     if durations.shape != (B,):
         raise ValueError(f"durations: expected shape ({B},), got {durations.shape}")
-    args = (method, derivatives, hessian, int(max_iter), gtol, atol, int(max_linesearch_steps))
+    args = (method, derivatives, hessian, int(max_iter), gtol, atol, int(max_linesearch_steps),
+            slots)
     if devices is None:
         with _precision(matmul_precision):
             *out, history = _batched_arrays(
                 problem, starts, goals, durations, gtol, atol, method=method,
                 derivatives=derivatives, hessian=hessian, max_iter=int(max_iter),
-                max_ls=int(max_linesearch_steps))
+                max_ls=int(max_linesearch_steps), slots=slots)
         return _with_problem(Result(*out, History(*history), None), problem, starts, goals, durations)
 
     mesh = _mesh(devices)
@@ -689,14 +804,15 @@ def _with_problem(res: Result, problem, starts, goals, durations) -> Result:
     return replace(res, problem=batched)
 
 
-@stored_jit(static_argnames=("mesh", "method", "derivatives", "hessian", "max_iter", "max_ls"),
-            store=False)
+@stored_jit(static_argnames=("mesh", "method", "derivatives", "hessian", "max_iter", "max_ls",
+                             "slots"), store=False)
 def _sharded(problem, starts, goals, durations, mesh, method, derivatives, hessian, max_iter, gtol,
-             atol, max_ls):
+             atol, max_ls, slots):
     spec = PartitionSpec(mesh.axis_names[0])
 
     def local(p, s, g, T, gtol, atol):
-        r = _batched_impl(p, s, g, T, method, derivatives, hessian, max_iter, gtol, atol, max_ls)
+        r = _batched_impl(p, s, g, T, method, derivatives, hessian, max_iter, gtol, atol, max_ls,
+                          slots)
         return replace(r, problem=None)
 
     f = jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(), spec, spec, spec,
@@ -706,7 +822,14 @@ def _sharded(problem, starts, goals, durations, mesh, method, derivatives, hessi
 
 
 def _batched_impl(problem, starts, goals, durations, method, derivatives, hessian, max_iter, gtol, atol,
-             max_ls):
+                  max_ls, slots=None):
+    """The batch's solves: vmapped, or by a pool of ``slots`` solver slots (:func:`_pooled`)
+    where that is fewer than the batch."""
+    if slots is not None and slots < starts.shape[0]:
+        out = _pooled(problem, starts, goals, durations, gtol, atol, slots, method, derivatives,
+                      hessian, max_iter, max_ls)
+        return Result(*out, None)
+
     def one(s, g, T):
         p = problem.with_boundary(s, g, T)
         return _solve(p, p.initial_guess(), method, derivatives, hessian, max_iter, gtol, atol,
@@ -715,10 +838,10 @@ def _batched_impl(problem, starts, goals, durations, method, derivatives, hessia
     return jax.vmap(one)(starts, goals, durations)
 
 
-@stored_jit(static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls"))
+@stored_jit(static_argnames=("method", "derivatives", "hessian", "max_iter", "max_ls", "slots"))
 def _batched_arrays(problem, starts, goals, durations, gtol, atol, *, method, derivatives, hessian,
-                    max_iter, max_ls):
+                    max_iter, max_ls, slots):
     """The batch's arrays, as :func:`_solve_arrays` (each with the leading batch axis)."""
     r = _batched_impl(problem, starts, goals, durations, method, derivatives, hessian, max_iter,
-                      gtol, atol, max_ls)
+                      gtol, atol, max_ls, slots)
     return (r.params, r.cost, r.grad_norm, r.status, r.iterations, tuple(r.history))
