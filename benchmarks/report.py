@@ -138,13 +138,13 @@ def solves_table(s) -> list[str]:
 
 
 def batch_table(b) -> list[str]:
-    rows = [[r["model"], (r.get("devices") or ["-"])[0], r["batch"],
+    rows = [[r["model"], (r.get("devices") or ["-"])[0], r["batch"], r.get("slots") or "-",
              f"{r['solves_per_s']:,.0f} ({r['solves_per_s_range'][0]:,.0f}-{r['solves_per_s_range'][1]:,.0f})",
              fmt_s(_med(r, False)), f"{r['compile_s']:.1f} s",
              f"{r['iterations_median']:.0f} / {r['iterations_max']} (max_iter {r['max_iter']})",
              ", ".join(f"{k} {v}" for k, v in r["statuses"].items())] for r in b["records"]]
     return _table("Batch solves (solve_batch, Newton, analytic, fixed max_iter)",
-                  ["model", "device", "batch", "solves/s (median; range)", "wall per call", "compile",
+                  ["model", "device", "batch", "slots", "solves/s (median; range)", "wall per call", "compile",
                    "iterations median / max", "statuses"], rows)
 
 
@@ -238,9 +238,10 @@ def plot(folder) -> list[str]:
                ylabel="seconds per cost + gradient + Hessian", title="Cost Hessian time vs spline parameters")
     if D.get("batch", {}).get("records"):
         recs, (fig, ax) = D["batch"]["records"], plt.subplots(figsize=(7, 5))
-        for key in sorted({(r["model"], r.get("platform", "")) for r in recs}):
+        curve = lambda r: (r["model"], r.get("platform", ""), f"slots {r['slots']}" if r.get("slots") else "")
+        for key in sorted({curve(r) for r in recs}):
             pts = sorted((r["batch"], r["solves_per_s"], *r["solves_per_s_range"]) for r in recs
-                         if (r["model"], r.get("platform", "")) == key)
+                         if curve(r) == key)
             xs, ys, lo, hi = map(np.array, zip(*pts))
             ax.errorbar(xs, ys, yerr=[ys - lo, hi - ys], fmt="o-", capsize=3, label=" ".join(filter(None, key)))
         m = D["batch"].get("machine") or {}
@@ -263,7 +264,8 @@ def compare(folders) -> str:
         platforms = sorted({r.get("platform") for r in b["records"]}, key=str)
         for pf in platforms:  # a run on several devices (batch.devices) gives one column each
             runs.append((label + (f" on {pf}" if len(platforms) > 1 else ""),
-                         {(r["model"], r["batch"]): r for r in b["records"] if r.get("platform") == pf}))
+                         {(r["model"], r["batch"], str(r.get("slots") or "-")): r for r in b["records"]
+                          if r.get("platform") == pf}))
     ref_label, ref = runs[0]
     rows = []
     for key in sorted(set().union(*(r.keys() for _, r in runs))):
@@ -284,7 +286,7 @@ def compare(folders) -> str:
                           f"{rel[both].max():.1e} ({both.sum()})" if both.any() else "-",
                           ", ".join(f"{k} {v}" for k, v in r["statuses"].items())])
     return "\n".join(_table(f"Batch solves/s side by side (reference: {ref_label})",
-                            ["model", "batch", *(lbl for lbl, _ in runs)], rows)
-                     + _table("Optimal costs against the reference", ["run", "model", "batch", "median", "max",
+                            ["model", "batch", "slots", *(lbl for lbl, _ in runs)], rows)
+                     + _table("Optimal costs against the reference", ["run", "model", "batch", "slots", "median", "max",
                                                                        "max over converged", "statuses"], agree,
                               "Relative difference problem by problem; converged = both runs CONVERGED.")) + "\n"

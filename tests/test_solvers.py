@@ -431,6 +431,10 @@ SHARDING_SCRIPT = textwrap.dedent(
         # rounding (per-device kernels sum in another order); costs agree to rounding.
         np.testing.assert_allclose(np.asarray(sh.cost), np.asarray(ref.cost), rtol=1e-12)
         assert sh.sample(num=3, i=7)["q"].shape == (3, 2)
+    # a pool of 3 slots on each device (10 members each)
+    pool = lie_opt.solve_batch(p, starts, goals, max_iter=40, devices="all", slots=3)
+    np.testing.assert_array_equal(np.asarray(pool.status), np.asarray(ref.status))
+    np.testing.assert_allclose(np.asarray(pool.params), np.asarray(ref.params), rtol=1e-9, atol=1e-9)
     assert int(ref.status[5]) == int(lie_opt.Status.NON_FINITE)
     print("SHARDED_OK")
     """

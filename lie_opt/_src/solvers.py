@@ -653,9 +653,12 @@ def solve_batch(
     slots: None (the default) solves all members side by side, each pass of the vmapped loop
     costing the whole batch until its slowest member stops; an int W < B runs a pool of W
     solver slots instead, a slot taking the next member as soon as its own stops, so the work is
-    the members' iterations summed rather than B times the most any member needs (the same
-    results; on a mesh, W slots per device). Worth it where iteration counts vary and B is
-    well above the batch size at which the device is busy (docs/optimization.md §7).
+    the members' iterations summed rather than B times the most any member needs (each
+    member's own iterates; on a mesh, W slots per device). Worth it where iteration counts vary
+    and B is well above the batch size at which the device is busy (docs/optimization.md §5).
+    As between batches of different sizes, a member whose iterates are sensitive to rounding
+    (an indefinite Hessian early on) may take another path: batched products sum in an order
+    that depends on the batch's width.
 
     matmul_precision: as in :func:`solve`.
     """
