@@ -32,7 +32,7 @@ PRESETS = dict(
         solves=dict(cases=["two_link"], repeats=5),
         batch=dict(models=["two_link", CHAIN], sizes=[1, 64, 1024], cpu_sizes={CHAIN: [1, 16, 64]},
                    max_iter=20, repeats=3, gtol=GTOL, matmul_precision="float32", devices=["default"],
-                   slots=[None]),
+                   slots=[None], cpu_slots=None),
     ),
     # full: cpu_sizes is what a CPU runs, e.g. the CPU side of batch.devices=["gpu","cpu"]
     # (throughput there is flat beyond B = 16; the 7-joint chain at 4096 would take ~5 min a call).
@@ -46,7 +46,7 @@ PRESETS = dict(
         batch=dict(models=["two_link", CHAIN], sizes=[1, 16, 256, 1024, 4096],
                    cpu_sizes={"two_link": [1, 16, 256, 1024], CHAIN: [1, 16, 256]},
                    max_iter=20, repeats=3, gtol=GTOL, matmul_precision="float32", devices=["default"],
-                   slots=[None]),
+                   slots=[None], cpu_slots=None),
     ),
 )
 

@@ -3,7 +3,8 @@ start/goal pairs) against the batch size, on each of ``devices``: "default" (jax
 device), "cpu" or "gpu" (that platform's first device), so that on a GPU host
 ``--set 'batch.devices=["gpu","cpu"]'`` measures both in one run; a CPU runs ``cpu_sizes[model]``
 where the preset has them. ``slots``: the pool sizes to run at each batch size (None: the
-vmapped batch; an int W runs ``solve_batch(..., slots=W)`` where W < B). Per-problem costs and
+vmapped batch; an int W runs ``solve_batch(..., slots=W)`` where W < B); a CPU runs
+``cpu_slots`` where it is not None. Per-problem costs and
 statuses are kept for ``compare``.
 """
 
@@ -31,8 +32,11 @@ def run(cfg: dict, ctx) -> dict:
                 if dev.platform == "cpu" and name in cfg["cpu_sizes"]:
                     sizes = cfg["cpu_sizes"][name]
                     ctx.note(f"{name} on the CPU with batch sizes {sizes} (cpu_sizes; {cfg['sizes']} elsewhere)")
+                slots = cfg.get("slots", [None])
+                if dev.platform == "cpu" and cfg.get("cpu_slots") is not None:
+                    slots = cfg["cpu_slots"]
                 for B in sizes:
-                    for W in cfg.get("slots", [None]):
+                    for W in slots:
                         if W is not None and W >= B:
                             continue
                         _one(cfg, ctx, prob, name, n, lim, B, W, gtol, dev, where)
