@@ -1,4 +1,5 @@
-"""solve_batch: 256 random start/goal pairs of the two-link arm in one vmapped Newton solve.
+"""solve_batch: 256 random start/goal pairs of the two-link arm in one vmapped Newton solve,
+then the same pairs in a pool of 16 solver slots.
 
 Each member has its own status and iteration count; one failing member never spoils the batch.
 Run: python examples/batch_solve.py
@@ -47,3 +48,17 @@ i = int(np.argmin(np.asarray(batch.cost)))
 print(f"cheapest member {i}: cost {float(batch.cost[i]):.6g}, start {np.round(starts[i], 3)}, "
       f"goal {np.round(goals[i], 3)}; its torques at t = 0, T/2, T:",
       np.round(np.asarray(batch.torques(num=3, i=i)), 3).tolist())
+
+# The same pairs in a pool of 16 slots: a slot takes the next pair as soon as its own stops, so
+# the work is the members' iterations summed, not B times the slowest member's.
+pooled = lambda: jax.block_until_ready(
+    lie_opt.solve_batch(problem, starts, goals, method="newton", max_iter=MAX_ITER, slots=16)
+)
+pooled()
+t0 = time.perf_counter()
+pool = pooled()
+pool_s = time.perf_counter() - t0
+same = np.array_equal(np.asarray(pool.status), np.asarray(batch.status))
+print(f"pool of 16 slots: {pool_s:.3f} s = {B / pool_s:.0f} problems/s ({run_s / pool_s:.1f}x); "
+      f"same statuses {same}, largest cost difference "
+      f"{np.nanmax(np.abs(np.asarray(pool.cost) - np.asarray(batch.cost))):.1e}")
