@@ -549,12 +549,13 @@ def test_grad_through_a_closed_chain_solve():
     assert_close(grad, fd, "implicit_vs_resolve_fd", "closed chain: goal and crank length")
 
 
-@pytest.mark.parametrize("slots", [None, 2])
-def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift, slots):
+def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift):
     """The Jacobian of a batch's optimal efforts in the goals (reverse mode: one cotangent per
     member, the others zero) is block diagonal, its blocks are the members' solo gradients; a
     member that failed (a NaN start: NON_FINITE) gets NaN in its own column and leaves the
-    others' gradients finite; the same through a pool of two slots for the three members."""
+    others' gradients finite. Through a pool of two slots for the three members, the
+    derivative along a random direction of the goals (forward mode) is those blocks applied to
+    it, NaN for the failed member."""
     problem = lift
     rng = np.random.default_rng(4)
     starts = rng.uniform(-1, 1, (3, 2))
@@ -562,7 +563,7 @@ def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift
     goals = rng.uniform(-1, 1, (3, 2))
     kw = dict(gtol=1e-12, atol=1e-9)
 
-    def costs(g):
+    def costs(g, slots=None):
         r = lie_opt.solve_batch(problem, starts, g, slots=slots, **kw)
         return r.cost, r.status
 
@@ -577,6 +578,13 @@ def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift
         assert np.all(np.abs(per_member[i, i]) > 1.0)
     assert np.all(np.isnan(per_member[:, 2]))
     assert np.all(per_member[2, :2] == 0.0)
+
+    dg = rng.normal(size=goals.shape)
+    (_, pool_status), (dcost, _) = jax.jit(lambda g, d: jax.jvp(lambda g: costs(g, slots=2), (g,), (d,)))(goals, dg)
+    assert [int(s) for s in pool_status] == [0, 0, int(lie_opt.Status.NON_FINITE)]
+    want = np.einsum("ik,ik->i", per_member[[0, 1], [0, 1]], dg[:2])
+    assert_close(np.asarray(dcost)[:2], want, "batch_vs_solo", "pool: d(efforts) along dg")
+    assert np.isnan(float(dcost[2]))
 
 
 def test_grad_with_respect_to_the_whole_problem_and_a_traced_model(two_link):
