@@ -101,9 +101,19 @@ def states(n: int, seed: int, count: int = 3):
 
 
 # ----------------------------------------------------------------------------- jitted passes
+def _weights(lam, tau, J):
+    """Multipliers that depend on the torques and their Jacobian, as a cost's L_tau does: the
+    shared pass must hand its own tau and dtau/dx to them."""
+    return lam * (1.0 + 1e-2 * tau) + 1e-2 * jnp.sum(J, 1)
+
+
 def _analytic(m, q, qd, qdd, lam, f, full):
     tau, J = D.first_order(m, q, qd, qdd, f)
     out = {"tau": tau, "J": J, "H": D.inverse_dynamics_contracted_hessian(m, q, qd, qdd, lam, f)}
+    # One pass for all three, the cost Hessian's per-sample route (TreeDynamics).
+    shared = lie_opt.TreeDynamics(m, f).torques_jacobian_and_hessian(
+        q, qd, qdd, lambda t, dt: _weights(lam, t, dt))
+    out.update(tau_shared=shared[0], J_shared=shared[1], H_shared=shared[2])
     if full:
         out["T"] = D.inverse_dynamics_second_derivatives(m, q, qd, qdd, f)
     return out
@@ -113,9 +123,12 @@ def _autodiff(m, q, qd, qdd, lam, f, full):
     """full: True -> J and the tensor (jacfwd(jacfwd(tau)); its contraction with lam is the
     autodiff Hessian of lam . tau), False -> J and jax.hessian(lam . tau), None -> J only."""
     out = {"J": jnp.concatenate(AD.inverse_dynamics_derivatives_autodiff(m, q, qd, qdd, f), 1)}
+    out["J_shared"] = out["J"]
+    out["tau_shared"] = lie_opt.inverse_dynamics(m, q, qd, qdd, f)
     if full:
         out["T"] = AD.inverse_dynamics_second_derivatives_autodiff(m, q, qd, qdd, f)
         out["H"] = jnp.einsum("i,iab->ab", lam, out["T"])
+        out["H_shared"] = jnp.einsum("i,iab->ab", _weights(lam, out["tau_shared"], out["J"]), out["T"])
     elif full is not None:
         out["H"] = AD.inverse_dynamics_contracted_hessian_autodiff(m, q, qd, qdd, lam, f)
     return out
@@ -167,7 +180,9 @@ CASES = {  # name: (analytic mode, autodiff mode, what autodiff computes: see _a
 # ----------------------------------------------------------------------------- the main check
 @pytest.mark.parametrize("name", list(CASES))
 def test_analytic_derivatives(name):
-    """Against autodiff: dtau/dx and lam . d2tau for every model, the full tensor up to n = 7;
+    """Against autodiff: dtau/dx and lam . d2tau for every model, the full tensor up to n = 7,
+    and the shared pass's tau, dtau/dx and (up to n = 7) its contraction with multipliers formed
+    from its own tau and dtau/dx;
     each model with gravity, without, and with joint-space terms, with a tip wrench and at a
     near-zero state. Against central differences at one state. Identities: exact zero blocks
     (tau is linear in qdd; M does not depend on qd), symmetry, lam . tensor = contracted pass.
@@ -220,6 +235,7 @@ def test_analytic_derivatives(name):
         for key, v in pm.items()
     }  # derivative axis last
     assert_close(got["J"][0], fd["tau"], "finite_difference", f"{name} dtau/dx")
+    assert_close(got["J_shared"][0], fd["tau_shared"], "finite_difference", f"{name} shared dtau/dx")
     lam_fd = np.einsum("i,iab->ab", lam, fd["J"])
     assert_close(got["H"][0], lam_fd, "finite_difference", f"{name} lam.d2tau")
     assert_close(got["H"][0], lam_fd.T, "finite_difference", f"{name} lam.d2tau = transposed FD")

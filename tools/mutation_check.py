@@ -50,6 +50,16 @@ MUTATIONS: dict[str, Mutation] = {
         "lam_mod = jnp.maximum(jnp.abs(lam), floor)",
         "lam_mod = jnp.abs(lam) + 1.0",
         (T + "test_solvers.py",)),
+    "shared_jacobian_loses_joint_terms": Mutation(  # no armature/damping/stiffness in dtau/dx
+        S + "derivatives.py",
+        "D = jnp.einsum(\"ja,jab->jb\", S, dF) + jnp.tile(jnp.eye(n, dtype=q.dtype), (1, 3)) * diag",
+        "D = jnp.einsum(\"ja,jab->jb\", S, dF)",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "shared_weights_see_no_torques": Mutation(  # the multipliers formed from zero torques
+        S + "derivatives.py",
+        "lam = weights(tau, D)",
+        "lam = weights(jnp.zeros_like(tau), D)",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
     "pool_skips_a_member": Mutation(  # a refilled slot takes the member after the next one
         S + "solvers.py",
         "idx = jnp.where(done, queued + jnp.cumsum(done) - 1, idx)",

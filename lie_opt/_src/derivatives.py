@@ -126,8 +126,6 @@ class _Jet(NamedTuple):
     dA: Array  # (n, 6, 3n)   Vdot_i'
     f: Array  # (n, 6)        f_i = G_i Vdot_i - ad*_{V_i} G_i V_i - F_ext,i, link i's own wrench
     df: Array  # (n, 6, 3n)   f_i' = G_i Vdot_i' - ad*_{V_i'} G_i V_i - ad*_{V_i} G_i V_i'
-    Lam: Array | None  # (n, 6)       Lambda_i = X_i Lambda_p + S_i lam_i
-    dLam: Array | None  # (n, 6, n)   Lambda_i' (q columns)
 
 
 def _forward_pass(
@@ -137,7 +135,6 @@ def _forward_pass(
     qd: Array,
     qdd: Array,
     f_ext: Array | None,
-    lam: Array | None = None,
 ) -> _Jet:
     """Forward recursion of V, Vdot and their derivatives (eqs. [53]-[54], docs/dynamics.md §5):
 
@@ -146,24 +143,19 @@ def _forward_pass(
                 + ad_{V_i} S_i qd_i' + S_i qdd_i'
 
     with each link's own wrench f_i and f_i' = G_i Vdot_i' - C_i V_i' (C = bar(G V) + ad*_V G,
-    from ad*_{V'} G V = bar(G V) V') formed in the same step, and, given lam, the recursion of
-    Lambda_i = X_i Lambda_p + S_i lam_i (V with qd replaced by lam, docs/dynamics.md §6):
-    Lambda_i' = X_i Lambda_p' + ad_{Lambda_i} S_i q_i'. The carry is one (6, W) matrix per link,
-    columns [V, Vdot, (Lambda), V' (2n), Vdot' (3n), (Lambda' (n))]; XLA drops the stacked
-    per-link outputs a caller does not use.
+    from ad*_{V'} G V = bar(G V) V') formed in the same step. The carry is one (6, W) matrix per
+    link, columns [V, Vdot, V' (2n), Vdot' (3n)]; XLA drops the stacked per-link outputs a
+    caller does not use.
     """
     n = model.n
-    with_lam = lam is not None
-    c0 = 3 if with_lam else 2
-    oV, oA = c0, c0 + 2 * n
-    oL = oA + 3 * n
-    width = oL + (n if with_lam else 0)
+    oV, oA = 2, 2 + 2 * n
+    width = oA + 3 * n
     base = jnp.zeros((6, width), X.dtype).at[3:, 1].set(-model.gravity.astype(X.dtype))
     c2, c3 = np.arange(2 * n), np.arange(3 * n)
 
     def step(parent, x):
         Zp = parent[0]
-        X_i, adSX_i, S, adS_i, G, fe, qd_i, qdd_i, lam_i, i = x
+        X_i, adSX_i, S, adS_i, G, fe, qd_i, qdd_i, i = x
         # X_i (.)_p for every column at once. The parent does not depend on joint i, so the
         # columns of q_i, qd_i, qdd_i are zero here; joint i's own terms go in below by selects
         # on the column index (elementwise, fused).
@@ -176,36 +168,41 @@ def _forward_pass(
         own_q, own_qd = c2 == i, c2 == n + i
         dV = jnp.where(own_q, adVS[:, None], jnp.where(own_qd, S[:, None], Z[:, oV:oA]))
         adS_dV = jnp.where(own_q, (adS_i @ adVS)[:, None], adS_XdV)  # ad_S S = 0
-        dA = Z[:, oA:oL] - _pad_cols(qd_i * adS_dV, 3 * n)
+        dA = Z[:, oA:] - _pad_cols(qd_i * adS_dV, 3 * n)
         dA = dA + jnp.where(c3 == i, (-adS_i @ XA)[:, None], 0.0)
         dA = jnp.where(c3 == n + i, dA + adVS[:, None], jnp.where(c3 == 2 * n + i, S[:, None], dA))
         GV = G @ V
         adV = lie.ad(V)
         f = G @ A - adV.T @ GV - fe
         df = G @ dA - _pad_cols((_bar(GV) + adV.T @ G) @ dV, 3 * n)
-        if with_lam:
-            Lam = Z[:, 2] + S * lam_i
-            dL = jnp.where(c2[:n] == i, (-adS_i @ Lam)[:, None], Z[:, oL:])
-            Z = jnp.concatenate([V[:, None], A[:, None], Lam[:, None], dV, dA, dL], 1)
-        else:
-            Z = jnp.concatenate([V[:, None], A[:, None], dV, dA], 1)
+        Z = jnp.concatenate([V[:, None], A[:, None], dV, dA], 1)
         return Z, jnp.concatenate([f[:, None], df], 1)
 
-    lam_in = lam if with_lam else jnp.zeros_like(qd)
     fe = jnp.zeros((n, 6), X.dtype) if f_ext is None else f_ext
-    xs = (X, adS @ X, model.screws, adS, model.inertias, fe, qd, qdd, lam_in, np.arange(n))
+    xs = (X, adS @ X, model.screws, adS, model.inertias, fe, qd, qdd, np.arange(n))
     base = (base, jnp.zeros((6, 1 + 3 * n), X.dtype))
     Z, fdf = forward_walk(model, step, base, xs)
-    return _Jet(
-        V=Z[:, :, 0],
-        A=Z[:, :, 1],
-        dV=Z[:, :, oV:oA],
-        dA=Z[:, :, oA:oL],
-        f=fdf[:, :, 0],
-        df=fdf[:, :, 1:],
-        Lam=Z[:, :, 2] if with_lam else None,
-        dLam=Z[:, :, oL:] if with_lam else None,
-    )
+    return _Jet(V=Z[:, :, 0], A=Z[:, :, 1], dV=Z[:, :, oV:oA], dA=Z[:, :, oA:], f=fdf[:, :, 0],
+                df=fdf[:, :, 1:])
+
+
+def _multiplier_pass(model: Model, X: Array, adS: Array, lam: Array) -> tuple[Array, Array]:
+    """Lambda_i = X_i Lambda_p + S_i lam_i (V with qd replaced by lam, docs/dynamics.md §6) and
+    Lambda_i' = X_i Lambda_p' + ad_{Lambda_i} S_i q_i' (it depends on q only): (n, 6), (n, 6, n).
+    One (6, 1 + n) carry per link."""
+    n = model.n
+    cols = np.arange(n)
+
+    def step(parent, x):
+        X_i, S, adS_i, lam_i, i = x
+        Z = X_i @ parent
+        L = Z[:, 0] + S * lam_i
+        dL = jnp.where(cols == i, (-adS_i @ L)[:, None], Z[:, 1:])  # ad_L S = -ad_S L
+        return jnp.concatenate([L[:, None], dL], 1)
+
+    Z = forward_walk(model, step, jnp.zeros((6, 1 + n), X.dtype),
+                     (X, model.screws, adS, lam, np.arange(n)))
+    return Z[:, :, 0], Z[:, :, 1:]
 
 
 def _backward_pass(model: Model, X: Array, adS: Array, jet: _Jet):
@@ -403,25 +400,50 @@ def inverse_dynamics_second_derivatives(
 def _contracted(
     model: Model, q: Array, qd: Array, qdd: Array, lam: Array, f_ext: Array | None
 ) -> Array:
-    n = model.n
     X, adS = _kinematics(model, q)
-    jet = _forward_pass(model, X, adS, qd, qdd, f_ext, lam=lam)
+    jet = _forward_pass(model, X, adS, qd, qdd, f_ext)
+    return _contracted_terms(model, X, adS, jet, qd, qdd, *_multiplier_pass(model, X, adS, lam))
+
+
+def _torques_jacobian_contracted(model: Model, q: Array, qd: Array, qdd: Array, weights,
+                                 f_ext: Array | None) -> tuple[Array, Array, Array]:
+    """tau (n,), dtau/dx (n, 3n) and lam . d2tau/dx2 (3n, 3n) with lam = weights(tau, dtau/dx),
+    from one forward pass of the body-frame jets: its backward pass gives tau and its Jacobian
+    (eqs. [55]-[56]), the multipliers' walk and the adjoint sweep the contracted Hessian."""
+    X, adS = _kinematics(model, q)
+    jet = _forward_pass(model, X, adS, qd, qdd, f_ext)
+    F, dF = _backward_pass(model, X, adS, jet)
+    S, n = model.screws, model.n
+    tau = jnp.einsum("ja,ja->j", S, F) + joint_space_terms(model, q, qd, qdd)
+    diag = jnp.concatenate([model.stiffness, model.damping, model.armature]).astype(q.dtype)
+    D = jnp.einsum("ja,jab->jb", S, dF) + jnp.tile(jnp.eye(n, dtype=q.dtype), (1, 3)) * diag
+    lam = weights(tau, D)
+    H = _contracted_terms(model, X, adS, jet, qd, qdd, *_multiplier_pass(model, X, adS, lam))
+    return tau, D, H
+
+
+def _contracted_terms(model: Model, X: Array, adS: Array, jet: _Jet, qd: Array, qdd: Array,
+                      Lam: Array, dLam: Array) -> Array:
+    """lam . d2tau/dx2 (3n, 3n) from the first-order jets and the multipliers' Lambda, Lambda'
+    (:func:`_multiplier_pass`): bilinear terms, one adjoint backward sweep of 6-vectors and
+    each joint's local terms (docs/dynamics.md §6)."""
+    n = model.n
     G, S = model.inertias, model.screws
     adSt = jnp.swapaxes(adS, -1, -2)
     f, df, GV = jet.f, jet.df, _mv(G, jet.V)
 
     # Bilinear part: Lam^a . f^b + Lam^b . f^a (P + P^T; rows q only, Lam = Lam(q)) and
     # -Lam . (ad*_{V^a} G V^b + ad*_{V^b} G V^a) = V'^T (ad*_Lam G + G ad_Lam) V'.
-    P = jnp.einsum("jka,jkb->ab", jet.dLam, df)  # (n, 3n)
-    adL = lie.ad(jet.Lam)
+    P = jnp.einsum("jka,jkb->ab", dLam, df)  # (n, 3n)
+    adL = lie.ad(Lam)
     K = jnp.swapaxes(adL, -1, -2) @ G
     K = K + jnp.swapaxes(K, -1, -2)
     VKV = jnp.einsum("jka,jkb->ab", jet.dV, K @ jet.dV)  # (2n, 2n), symmetric
 
     # Weights of the second derivatives in sum_j [Lam_j . f_j^ab + Lam_j^ab . f_j]:
     # alpha . Vdot^ab, beta . V^ab, gamma . Lam^ab (gamma = f).
-    alpha = _mv(G, jet.Lam)
-    beta = _mv(_bar(GV), jet.Lam) + _mv(G, _mv(adL, jet.V))  # ad*_Lam G V + G ad_Lam V
+    alpha = _mv(G, Lam)
+    beta = _mv(_bar(GV), Lam) + _mv(G, _mv(adL, jet.V))  # ad*_Lam G V + G ad_Lam V
 
     def step(acc, x):
         # Adjoint of Y_i^ab = X_i Y_p^ab + local_i: w_bar_i = w_i + sum_c X_c^T w_bar_c. The
@@ -446,14 +468,14 @@ def _contracted(
     Rq = -(
         jnp.einsum("jk,jkc->jc", ua, jet.dA)
         + _pad_cols(w2, 3 * n)
-        + _pad_cols(jnp.einsum("jk,jkc->jc", ug, jet.dLam), 3 * n)
+        + _pad_cols(jnp.einsum("jk,jkc->jc", ug, dLam), 3 * n)
     ) * _own_column_mask(n, 3 * n)
     Rqd = -_pad_cols(jnp.einsum("jk,jkc->jc", ua, jet.dV), 3 * n)  # from ad_{V^a} S qd^b
     XA = jet.A + qd[:, None] * _mv(adS, jet.V) - S * qdd[:, None]
     s = (
         jnp.einsum("jk,jk->j", ua, _mv(adS, XA))
         + jnp.einsum("jk,jk->j", ub, _mv(adS, jet.V))
-        + jnp.einsum("jk,jk->j", ug, _mv(adS, jet.Lam))
+        + jnp.einsum("jk,jk->j", ug, _mv(adS, Lam))
     )
 
     # H = M + M^T with M = P + R + VKV / 2 + diag(s) / 2.

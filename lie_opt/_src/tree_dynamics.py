@@ -7,7 +7,8 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from . import autodiff
-from .derivatives import first_order, inverse_dynamics_contracted_hessian
+from .derivatives import (_torques_jacobian_contracted, first_order,
+                          inverse_dynamics_contracted_hessian)
 from .dynamics import check_f_ext, inverse_dynamics
 from .interface import Dynamics, check_derivatives
 from .model import Model
@@ -68,6 +69,14 @@ class TreeDynamics(Dynamics):
         if derivatives == "analytic":
             return inverse_dynamics_contracted_hessian(self.model, q, qd, qdd, lam, self.f_ext)
         return autodiff.contracted_hessian(self, q, qd, qdd, lam)
+
+    def torques_jacobian_and_hessian(self, q, qd, qdd, torque_weights, derivatives: str = "analytic"):
+        """Analytic: the torques' Jacobian from the backward pass of the same body-frame jets
+        that the contracted Hessian differentiates again (one forward pass for both)."""
+        check_derivatives(derivatives)
+        if derivatives == "analytic":
+            return _torques_jacobian_contracted(self.model, q, qd, qdd, torque_weights, self.f_ext)
+        return super().torques_jacobian_and_hessian(q, qd, qdd, torque_weights, derivatives)
 
     def full_state(self, q, qd, qdd):
         return q, qd, qdd, jnp.asarray(Status.CONVERGED, jnp.int32)
