@@ -553,7 +553,8 @@ def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift
     """The Jacobian of a batch's optimal efforts in the goals (reverse mode: one cotangent per
     member, the others zero) is block diagonal, its blocks are the members' solo gradients; a
     member that failed (a NaN start: NON_FINITE) gets NaN in its own column and leaves the
-    others' gradients finite. Through a pool of two slots for the three members, the
+    others' gradients finite; so does a solve stopped with a finite cost (MAX_ITERATIONS), in
+    reverse and forward mode. Through a pool of two slots for the three members, the
     derivative along a random direction of the goals (forward mode) is those blocks applied to
     it, NaN for the failed member."""
     problem = lift
@@ -578,6 +579,15 @@ def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift
         assert np.all(np.abs(per_member[i, i]) > 1.0)
     assert np.all(np.isnan(per_member[:, 2]))
     assert np.all(per_member[2, :2] == 0.0)
+
+    def stopped_early(g):  # 2 iterations: MAX_ITERATIONS with a finite cost
+        r = lie_opt.solve(problem.with_boundary(start=starts[0], goal=g), throw=False, max_iter=2)
+        return r.cost, r.status
+
+    (cost, st), grad = jax.jit(jax.value_and_grad(stopped_early, has_aux=True))(goals[0])
+    _, (dcost, _) = jax.jit(lambda g, d: jax.jvp(stopped_early, (g,), (d,)))(goals[0], goals[1])
+    assert int(st) == int(lie_opt.Status.MAX_ITERATIONS) and np.isfinite(float(cost))
+    assert np.all(np.isnan(np.asarray(grad))) and np.isnan(float(dcost))
 
     dg = rng.normal(size=goals.shape)
     (_, pool_status), (dcost, _) = jax.jit(lambda g, d: jax.jvp(lambda g: costs(g, slots=2), (g,), (d,)))(goals, dg)

@@ -60,6 +60,11 @@ MUTATIONS: dict[str, Mutation] = {
         "lam = weights(tau, D)",
         "lam = weights(jnp.zeros_like(tau), D)",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "unconverged_derivative_by_select": Mutation(  # reverse mode: a silent 0, not NaN
+        S + "solvers.py",
+        "    return dtheta * scale, dcost * scale",
+        "    ok = status == Status.CONVERGED\n    return jnp.where(ok, dtheta, jnp.nan), jnp.where(ok, dcost, jnp.nan)",
+        (T + "test_solvers.py::test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged",)),
     "pool_skips_a_member": Mutation(  # a refilled slot takes the member after the next one
         S + "solvers.py",
         "idx = jnp.where(done, queued + jnp.cumsum(done) - 1, idx)",

@@ -297,6 +297,21 @@ def _valid_input(problem: MinEffortProblem) -> Array:
     return jnp.isfinite(T) & (T > 0)
 
 
+class _Final(NamedTuple):
+    """What a stopped solve's outputs are formed from (the fields of :class:`SolverState`)."""
+
+    theta: Array
+    cost: Array
+    grad: Array
+    status: Array
+    iteration: Array
+    history: History
+
+    @classmethod
+    def of(cls, s: SolverState) -> "_Final":
+        return cls(s.theta, s.cost, s.grad, s.status, s.iteration, s.history)
+
+
 class _Method(NamedTuple):
     """One method's solve split into its parts: ``start(problem, theta0)`` -> the loop state,
     ``advance(problem, state)`` -> the state after one pass of the loop, ``finish(problem,
@@ -342,6 +357,9 @@ def _method(method, derivatives, hessian, max_iter, max_ls, gtol, atol) -> _Meth
         status = jnp.where(_converged(x.cost, gnorm, gtol, atol), Status.CONVERGED, Status.RUNNING)
         status = jnp.where(finite, status, Status.NON_FINITE)
         status = jnp.where((status == Status.RUNNING) & (k >= max_iter), Status.MAX_ITERATIONS, status)
+        # A state that had stopped stays stopped (under vmap the loop body runs for it too): no
+        # line-search trials, and its outputs are discarded by the caller.
+        status = jnp.where(s.status == Status.RUNNING, status, s.status)
         Hinv = s.inv_hessian
         if method == "bfgs":
             Hinv = jnp.where(k > 0, bfgs_update(Hinv, x.theta - s.prev_theta, x.grad - s.grad, k == 1), Hinv)
@@ -366,7 +384,7 @@ def _method(method, derivatives, hessian, max_iter, max_ls, gtol, atol) -> _Meth
             history=history,
         )
 
-    def finish(problem, s: SolverState):
+    def finish(problem, s: _Final):
         closure = problem.dynamics.closure_status(*problem.trajectory(s.theta))
         status = jnp.where((s.status != Status.INVALID_INPUT) & (closure != Status.CONVERGED), closure, s.status)
         cost = jnp.where(status == Status.INVALID_INPUT, jnp.nan, s.cost)
@@ -380,7 +398,7 @@ def _iterate(problem, theta0, gtol, atol, method, derivatives, hessian, max_iter
     m = _method(method, derivatives, hessian, max_iter, max_ls, gtol, atol)
     s = jax.lax.while_loop(lambda s: s.status == Status.RUNNING, lambda s: m.advance(problem, s),
                            m.start(problem, theta0))
-    return m.finish(problem, s)
+    return m.finish(problem, _Final.of(s))
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5, 6, 7, 8))
@@ -409,8 +427,10 @@ def _tangents_at_optimum(member, primals, tangents, theta, status, derivatives):
     _, dgrad = jax.jvp(grad, primals, tangents)
     dtheta = -jnp.linalg.solve(H, dgrad)
     _, dcost = jax.jvp(lambda a, th: member(*a).cost(th), (primals, theta), (tangents, dtheta))
-    ok = status == Status.CONVERGED
-    return jnp.where(ok, dtheta, jnp.nan), jnp.where(ok, dcost, jnp.nan)
+    # NaN by a product, not a select: a select's transpose would give the failed member a zero
+    # cotangent, and jax.grad a silent 0 instead of NaN.
+    scale = jnp.where(status == Status.CONVERGED, 1.0, jnp.nan).astype(dtheta.dtype)
+    return dtheta * scale, dcost * scale
 
 
 def _output_tangents(out, dtheta, dcost):
@@ -432,10 +452,11 @@ def _pooled(problem, starts, goals, durations, gtol, atol, slots, method, deriva
             max_iter, max_ls):
     """The batch's solves run by a pool of ``slots`` solver slots: each pass of one while-loop
     advances every slot by one iteration of its own problem; a slot whose problem stopped hands
-    its state to the outputs and takes the next unstarted problem. The work is the members'
-    iterations summed (plus one pass per slot at the end), not B times the slowest member's, and
-    each member's iterates are those of its own solve. Returns the outputs of :func:`_iterate`,
-    each with the leading axis B."""
+    its state to the outputs and takes the next unstarted problem. A member takes its
+    iterations plus one passes (the last finds it converged), so the work is about
+    B (i_mean + 1) / W + i_max passes of W slots, not i_max passes of B; each member's iterates
+    are those of its own solve. Returns the outputs of :func:`_iterate`, each with the leading
+    axis B."""
     m = _method(method, derivatives, hessian, max_iter, max_ls, gtol, atol)
     B = starts.shape[0]
     member = lambda i: problem.with_boundary(starts[i], goals[i], durations[i])
@@ -453,7 +474,7 @@ def _pooled(problem, starts, goals, durations, gtol, atol, slots, method, deriva
         slot = jax.vmap(advance)(idx, slot)
         done = (slot.status != Status.RUNNING) & (idx < B)
         out = jax.tree_util.tree_map(lambda o, v: o.at[jnp.where(done, idx, B)].set(v, mode="drop"),
-                                     out, slot)
+                                     out, _Final.of(slot))
         idx = jnp.where(done, queued + jnp.cumsum(done) - 1, idx)
         idx = jnp.where(done & (idx >= B), B, idx)
         slot = _select(done, jax.vmap(fresh)(idx), slot)
@@ -461,7 +482,7 @@ def _pooled(problem, starts, goals, durations, gtol, atol, slots, method, deriva
 
     idx = jnp.arange(slots)
     slot = jax.vmap(fresh)(idx)
-    out = jax.tree_util.tree_map(lambda a: jnp.zeros((B,) + a.shape[1:], a.dtype), slot)
+    out = jax.tree_util.tree_map(lambda a: jnp.zeros((B,) + a.shape[1:], a.dtype), _Final.of(slot))
     _, _, out, _ = jax.lax.while_loop(lambda c: jnp.any(c[0] < B), body, (idx, slot, out, slots))
     return jax.vmap(lambda i, s: m.finish(member(i), s))(jnp.arange(B), out)
 
@@ -634,7 +655,7 @@ def solve_batch(
     slots: int | None = None,
     matmul_precision: str | None = "float32",
 ) -> Result:
-    """Solve one problem per (start, goal[, duration]) in one vmapped call; no Python loop.
+    """Solve one problem per (start, goal[, duration]) in one compiled call; no Python loop.
 
     starts, goals: (B, nc) or (B, 3, nc); durations: (B,) or None (the problem's). Each member
     has its own status and iteration count: members with NaN boundary values end with
@@ -655,7 +676,8 @@ def solve_batch(
     solver slots instead, a slot taking the next member as soon as its own stops, so the work is
     the members' iterations summed rather than B times the most any member needs (each
     member's own iterates; on a mesh, W slots per device). Worth it where iteration counts vary
-    and B is well above the batch size at which the device is busy (docs/optimization.md §5).
+    and B is well above the batch size at which the device is busy (docs/optimization.md §5);
+    W >= B is the vmapped batch.
     As between batches of different sizes, a member whose iterates are sensitive to rounding
     (an indefinite Hessian early on) may take another path: batched products sum in an order
     that depends on the batch's width.
