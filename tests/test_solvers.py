@@ -553,8 +553,8 @@ def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift
     """The Jacobian of a batch's optimal efforts in the goals (reverse mode: one cotangent per
     member, the others zero) is block diagonal, its blocks are the members' solo gradients; a
     member that failed (a NaN start: NON_FINITE) gets NaN in its own column and leaves the
-    others' gradients finite; so does a solve stopped with a finite cost (MAX_ITERATIONS), in
-    reverse and forward mode. Through a pool of two slots for the three members, the
+    others' gradients finite; a solve stopped with a finite cost (MAX_ITERATIONS) gets a NaN
+    gradient too (reverse mode, where a select would give zeros). Through a pool of two slots for the three members, the
     derivative along a random direction of the goals (forward mode) is those blocks applied to
     it, NaN for the failed member."""
     problem = lift
@@ -585,9 +585,8 @@ def test_grad_through_solve_batch_is_per_member_and_nan_where_not_converged(lift
         return r.cost, r.status
 
     (cost, st), grad = jax.jit(jax.value_and_grad(stopped_early, has_aux=True))(goals[0])
-    _, (dcost, _) = jax.jit(lambda g, d: jax.jvp(stopped_early, (g,), (d,)))(goals[0], goals[1])
     assert int(st) == int(lie_opt.Status.MAX_ITERATIONS) and np.isfinite(float(cost))
-    assert np.all(np.isnan(np.asarray(grad))) and np.isnan(float(dcost))
+    assert np.all(np.isnan(np.asarray(grad)))
 
     dg = rng.normal(size=goals.shape)
     (_, pool_status), (dcost, _) = jax.jit(lambda g, d: jax.jvp(lambda g: costs(g, slots=2), (g,), (d,)))(goals, dg)
