@@ -452,8 +452,8 @@ def _pooled(problem, starts, goals, durations, gtol, atol, slots, method, deriva
             max_iter, max_ls):
     """The batch's solves run by a pool of ``slots`` solver slots: each pass of one while-loop
     advances every slot by one iteration of its own problem; a slot whose problem stopped hands
-    its state to the outputs and takes the next unstarted problem. A member takes its
-    iterations plus one passes (the last finds it converged), so the work is about
+    its state to the outputs and takes the next unstarted problem. A member holds a slot
+    for its iterations plus one pass (the last finds it converged), so the work is about
     B (i_mean + 1) / W + i_max passes of W slots, not i_max passes of B; each member's iterates
     are those of its own solve. Returns the outputs of :func:`_iterate`, each with the leading
     axis B."""
