@@ -385,9 +385,11 @@ def _assert_pool_equals_batch(problem, starts, goals, durations, batch, max_iter
                  "pooled vs vmapped parameters")
     assert_close(np.asarray(pool.cost)[ok] / np.asarray(batch.cost)[ok], np.ones(ok.sum()), "batch_vs_solo_cost",
                  "pooled vs vmapped cost")
+    np.testing.assert_array_equal(np.isnan(np.asarray(pool.grad_norm)), np.isnan(np.asarray(batch.grad_norm)))
     for field in ("cost", "grad_norm", "step"):
-        got, want = (np.asarray(getattr(r.history, field))[ok] for r in (pool, batch))
-        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        got, want = (np.asarray(getattr(r.history, field)) for r in (pool, batch))
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))  # every member, failed ones too
+        got, want = got[ok], want[ok]
         scale = np.nanmax(np.abs(want), axis=1, keepdims=True)
         assert_close(np.nan_to_num(got) / scale, np.nan_to_num(want) / scale, "batch_vs_solo",
                      f"pooled vs vmapped history.{field}")
