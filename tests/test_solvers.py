@@ -171,6 +171,26 @@ def test_a_stopped_member_costs_a_bfgs_batch_no_evaluations(two_link):
     np.testing.assert_array_equal(np.asarray(nan.params)[:2], np.asarray(copy.params)[:2])
 
 
+def test_a_bfgs_pool_gives_every_member_its_own_solve(lift):
+    """BFGS in a pool of 2 slots for 7 members (one with a NaN start): the vmapped batch's
+    statuses and iteration counts, its parameters to rounding. A member that takes over a slot
+    starts from its own state (identity inverse Hessian, fresh zoom line search), not from the
+    state its slot's last member left."""
+    rng = np.random.default_rng(9)
+    starts, goals = rng.uniform(-2, 2, (2, 7, 2))
+    starts[3] = np.nan
+    kw = dict(method="bfgs", max_iter=80)
+    batch = lie_opt.solve_batch(lift, starts, goals, **kw)
+    pool = lie_opt.solve_batch(lift, starts, goals, slots=2, **kw)
+    np.testing.assert_array_equal(np.asarray(pool.status), np.asarray(batch.status))
+    np.testing.assert_array_equal(np.asarray(pool.iterations), np.asarray(batch.iterations))
+    assert int(batch.status[3]) == int(Status.NON_FINITE)
+    assert np.sum(np.asarray(batch.status) == Status.CONVERGED) >= 5
+    ok = np.isfinite(np.asarray(batch.cost))
+    assert_close(np.asarray(pool.params)[ok], np.asarray(batch.params)[ok], "batch_vs_solo",
+                 "BFGS pool vs vmapped parameters")
+
+
 # ------------------------------------------------------------------ statuses at the edges
 def test_problem_started_at_its_optimum_converges_at_iteration_zero(lift, newton_solution):
     again = lie_opt.solve(lift, init=newton_solution.params)

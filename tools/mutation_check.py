@@ -75,6 +75,11 @@ MUTATIONS: dict[str, Mutation] = {
         "slot = _select(done, jax.vmap(fresh)(idx), slot)",
         "slot = _select(done, jax.vmap(fresh)(idx)._replace(theta=slot.theta), slot)",
         (T + "test_solvers.py::test_bad_members_do_not_spoil_a_batch",)),
+    "pool_inherits_the_inverse_hessian": Mutation(  # a new member starts from the old BFGS matrix
+        S + "solvers.py",
+        "slot = _select(done, jax.vmap(fresh)(idx), slot)",
+        "slot = _select(done, jax.vmap(fresh)(idx)._replace(inv_hessian=slot.inv_hessian), slot)",
+        (T + "test_solvers.py::test_a_bfgs_pool_gives_every_member_its_own_solve",)),
     "pool_advances_stopped_slots": Mutation(  # a stopped slot is evaluated and stepped again
         S + "solvers.py",
         "return _select(s.status == Status.RUNNING, m.advance(member(jnp.minimum(i, B - 1)), s), s)",
