@@ -315,7 +315,7 @@ class _Final(NamedTuple):
 class _Method(NamedTuple):
     """One method's solve split into its parts: ``start(problem, theta0)`` -> the loop state,
     ``advance(problem, state)`` -> the state after one pass of the loop, ``finish(problem,
-    state)`` -> the outputs. ``_iterate`` runs them as one while-loop; a pool of solver slots
+    _Final.of(state))`` -> the outputs of a stopped state. ``_iterate`` runs them as one while-loop; a pool of solver slots
     (:func:`_pooled`) runs ``advance`` on several problems at once."""
 
     start: Callable
