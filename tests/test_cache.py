@@ -153,8 +153,36 @@ def test_compiler_options_are_lie_opts_own_and_can_be_turned_off(monkeypatch):
     options = lie_opt.compiler_options()
     if jax.default_backend() == "cpu":
         assert options == {"xla_cpu_use_fusion_emitters": False}
+    monkeypatch.setenv("LIE_OPT_FAST_COMPILE", "1")
+    if jax.default_backend() == "cpu":
+        assert lie_opt.compiler_options() == {"xla_cpu_use_fusion_emitters": False,
+                                              "xla_backend_optimization_level": 0}
     monkeypatch.setenv("LIE_OPT_XLA_DEFAULTS", "1")
     assert lie_opt.compiler_options() is None
+
+
+def test_fast_compilation_compiles_a_loaded_program_anew(store, monkeypatch, two_link):
+    """A stored solve already loaded in this process compiles again once LIE_OPT_FAST_COMPILE=1
+    changes lie_opt's options (and not again after), with the same result to rounding."""
+    import jax
+
+    if jax.default_backend() != "cpu":
+        pytest.skip("the fast-compile options are the CPU's")
+    compiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, secs, **kw: compiles.append(event) if event.endswith("backend_compile_duration") else None)
+    p = lie_opt.MinEffortProblem(two_link, [0.0, 0.3], [1.0, -0.2], 1.0, 7)
+    solve = lambda: lie_opt.solve(p, "steepest_descent", max_iter=3, throw=False)
+    optimized = solve()
+    monkeypatch.setenv("LIE_OPT_FAST_COMPILE", "1")
+    before = len(compiles)
+    fast = solve()
+    assert len(compiles) > before  # compiled with the new options, not the loaded executable
+    before = len(compiles)
+    solve()
+    assert len(compiles) == before
+    assert len(_stored(store)) >= 1
+    np.testing.assert_allclose(fast.params, optimized.params, rtol=TOL["fast_vs_optimized_compile"], atol=0)
 
 
 def test_a_problem_closed_over_inside_a_users_jit_is_traced_there(store, two_link):

@@ -46,6 +46,30 @@ def test_run_two_link_newton_writes_results(tmp_path, capsys):
     np.testing.assert_array_equal(np.load(other / "newton.npz")["params"], data["params"])
 
 
+@pytest.mark.parametrize("command", [["run", "two_link"],
+                                     ["solve", "two_link", "--start", "start", "--goal", "goal",
+                                      "--duration", "1"]])
+def test_fast_compile_holds_for_the_command_only(tmp_path, monkeypatch, command):
+    """--fast-compile gives the command lie_opt's fast-compile options (on a CPU) and leaves the
+    caller's afterwards."""
+    import jax
+
+    import lie_opt
+
+    monkeypatch.delenv("LIE_OPT_FAST_COMPILE", raising=False)
+    seen = []
+    record = lambda args: seen.append(lie_opt.compiler_options()) or 0
+    monkeypatch.setattr(cli, "_cmd_run", record)
+    monkeypatch.setattr(cli, "_cmd_solve", record)
+    assert cli.main([*command, "--no-cache", "--out", tmp_path]) == 0
+    assert cli.main([*command, "--no-cache", "--fast-compile", "--out", tmp_path]) == 0
+    after = lie_opt.compiler_options()
+    if jax.default_backend() == "cpu":
+        assert "xla_backend_optimization_level" not in seen[0]
+        assert seen[1]["xla_backend_optimization_level"] == 0
+        assert "xla_backend_optimization_level" not in after
+
+
 def test_list_names_the_case_studies(capsys):
     assert cli.main(["list"]) == 0
     assert "two_link" in capsys.readouterr().out

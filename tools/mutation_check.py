@@ -188,6 +188,22 @@ MUTATIONS: dict[str, Mutation] = {
         "            if tree != treedef:",
         "            if False:",
         (T + "test_cache.py::test_a_compiled_program_refuses_arguments_of_another_structure",)),
+    "stored_call_ignores_options": Mutation(  # a loaded program keeps the options it had
+        S + "cache.py",
+        "        key = (path, repr(compiler_options()))",
+        "        key = (path, '')",
+        (T + "test_cache.py::test_fast_compilation_compiles_a_loaded_program_anew",)),
+    "fast_compile_leaks": Mutation(  # --fast-compile stays on after the command
+        S + "cli.py",
+        '            os.environ.pop("LIE_OPT_FAST_COMPILE", None)',
+        "            pass",
+        (T + "test_cli.py::test_fast_compile_holds_for_the_command_only",)),
+    "fast_compile_ignored": Mutation(  # LIE_OPT_FAST_COMPILE=1 changes nothing
+        S + "cache.py",
+        "        options.update(FAST_COMPILE_OPTIONS)",
+        "        pass",
+        (T + "test_cache.py::test_compiler_options_are_lie_opts_own_and_can_be_turned_off",
+         T + "test_cache.py::test_fast_compilation_compiles_a_loaded_program_anew")),
     # --- tree dynamics and derivatives
     "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
         S + "dynamics.py",

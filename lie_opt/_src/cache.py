@@ -139,14 +139,24 @@ def _fingerprint(name: str, treedef, leaves: list, static: dict) -> str:
 CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
+# ``LIE_OPT_FAST_COMPILE=1`` (the command line's ``--fast-compile``) adds XLA's backend (LLVM)
+# optimization level 0: on a CPU the case studies' solve programs compile in about half the time
+# and run 2-3x slower (benchmarks/results/cold_start_cpu/, "Fast compilation").
+FAST_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0}
+
+
 def compiler_options() -> dict | None:
     """The XLA compiler options lie_opt compiles its own programs with on the default backend
-    (None where it uses XLA's defaults, e.g. off the CPU or with ``LIE_OPT_XLA_DEFAULTS=1``).
-    For a solve under your own ``jax.jit``, pass them to it,
+    (None where it uses XLA's defaults, e.g. off the CPU or with ``LIE_OPT_XLA_DEFAULTS=1``;
+    with ``LIE_OPT_FAST_COMPILE=1`` also LLVM's optimization level 0, for programs that run
+    once). For a solve under your own ``jax.jit``, pass them to it,
     ``jax.jit(f, compiler_options=lie_opt.compiler_options())``, to compile as fast."""
     if jax.default_backend() != "cpu" or os.environ.get("LIE_OPT_XLA_DEFAULTS") == "1":
         return None
-    return dict(CPU_COMPILER_OPTIONS)
+    options = dict(CPU_COMPILER_OPTIONS)
+    if os.environ.get("LIE_OPT_FAST_COMPILE") == "1":
+        options.update(FAST_COMPILE_OPTIONS)
+    return options
 
 
 def _at_top_level() -> bool:
@@ -182,7 +192,7 @@ class StoredJit:
         self._store = store
         self._jits: dict[tuple[str, str], Callable] = {}
         self._nested = jax.jit(fn, static_argnames=static_argnames)  # inside another trace
-        self._calls: dict[Path, Callable | None] = {}
+        self._calls: dict[tuple[Path, str], Callable | None] = {}
         functools.update_wrapper(self, fn)
 
     @property
@@ -244,9 +254,10 @@ class StoredJit:
             return None
 
     def _stored_call(self, path: Path, treedef, leaves, static) -> Callable | None:
-        if path not in self._calls:
-            self._calls[path] = self._load(path, treedef, leaves, static)
-        return self._calls[path]
+        key = (path, repr(compiler_options()))  # the options may change (LIE_OPT_FAST_COMPILE)
+        if key not in self._calls:
+            self._calls[key] = self._load(path, treedef, leaves, static)
+        return self._calls[key]
 
     def _load(self, path: Path, treedef, leaves, static) -> Callable | None:
         """The stored program's jitted call: read from ``path``, else exported and written there;

@@ -366,6 +366,9 @@ def _parser() -> argparse.ArgumentParser:
         c.add_argument("--no-cache", action="store_true",
                        help="do not use the persistent compilation cache ($LIE_OPT_CACHE_DIR, else "
                             "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")
+        c.add_argument("--fast-compile", action="store_true",
+                       help="compile at LLVM's optimization level 0: about half the compile time, "
+                            "2-3x the solve time (on a CPU; LIE_OPT_FAST_COMPILE=1 does the same)")
     sub.add_parser("robots", help="list the robots of the offline registry", formatter_class=fmt)
     return p
 
@@ -393,7 +396,16 @@ def main(argv=None) -> int:
         folder = enable_compilation_cache()
         if folder is not None:
             print(f"compilation cache: {folder}")
-    return _cmd_run(args) if args.command == "run" else _cmd_solve(args)
+    previous = os.environ.get("LIE_OPT_FAST_COMPILE")
+    if args.fast_compile:  # for this command only (main may be called from Python)
+        os.environ["LIE_OPT_FAST_COMPILE"] = "1"
+    try:
+        return _cmd_run(args) if args.command == "run" else _cmd_solve(args)
+    finally:
+        if previous is None:
+            os.environ.pop("LIE_OPT_FAST_COMPILE", None)
+        else:
+            os.environ["LIE_OPT_FAST_COMPILE"] = previous
 
 
 def console() -> None:
