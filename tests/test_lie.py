@@ -219,6 +219,11 @@ def test_duals_are_transposes():
         T, V = _frame(rng), rng.normal(size=6)
         assert_close(lie.Ad_dual(T), np.asarray(lie.Ad(T)).T, "lie_identity", "Ad_dual")
         assert_close(lie.ad_dual(V), np.asarray(lie.ad(V)).T, "lie_identity", "ad_dual")
+        # ad_V^T M by cross products, for a batch of V and M of k columns (k = 1, 6).
+        for k in (1, 6):
+            Vs, M = rng.normal(size=(3, 6)), rng.normal(size=(3, 6, k))
+            expected = np.swapaxes(np.asarray(lie.ad(Vs)), -1, -2) @ M
+            assert_close(lie.ad_dual_product(Vs, M), expected, "lie_identity", f"ad_V^T M, k = {k}")
         # Power is frame independent: <Ad*_T F, V> = <F, Ad_T V>.
         F = rng.normal(size=6)
         assert_close(

@@ -205,6 +205,17 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_cache.py::test_compiler_options_are_lie_opts_own_and_can_be_turned_off",
          T + "test_cache.py::test_fast_compilation_compiles_a_loaded_program_anew")),
     # --- tree dynamics and derivatives
+    "subtree_sums_of_a_chain": Mutation(  # each link adds into the previous one, not its parent
+        S + "derivatives.py",
+        "            acc[p] = acc[p] + acc[i]",
+        "            acc[i - 1] = acc[i - 1] + acc[i]",
+        (T + "test_derivatives.py::test_subtree_sums_add_each_links_descendants",
+         T + "test_derivatives.py::test_analytic_derivatives")),
+    "ad_dual_product_sign": Mutation(  # ad_V^T M loses the v x M_v term's sign
+        S + "lie.py",
+        "_cross_columns(w, Mw) + _cross_columns(v, Mv)",
+        "_cross_columns(w, Mw) - _cross_columns(v, Mv)",
+        (T + "test_lie.py::test_duals_are_transposes", T + "test_derivatives.py::test_analytic_derivatives")),
     "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
         S + "dynamics.py",
         'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - jnp.einsum(',

@@ -102,6 +102,33 @@ def _mv(M: Array, v: Array) -> Array:
     return jnp.einsum("nij,nj->ni", M, v)
 
 
+def _outer_sum(A: Array, B: Array) -> Array:
+    """A B^T for (..., r, k) and (..., c, k) as k broadcast products, (..., r, c). Under vmap
+    XLA's CPU emitter runs these tiny batched dot_generals several times slower than the one
+    fused elementwise loop this becomes."""
+    return sum(A[..., :, None, i] * B[..., None, :, i] for i in range(A.shape[-1]))
+
+
+# Up to this many links the subtree sums are additions from the leaves up (n = 2-14: 1.3-2x
+# faster first derivatives on a CPU); beyond, one product with the ancestor mask runs and
+# compiles faster (n = 28; benchmarks/results/passes_cpu/).
+SUBTREE_ADDITIONS_MAX_LINKS = 16
+
+
+def _subtree_sums(model: Model, x: Array) -> Array:
+    """sum of x over each link's subtree (the link and its descendants), (n, ...) -> (n, ...):
+    ``einsum("ij,i...->j...", ancestor_mask(model), x)``, up to SUBTREE_ADDITIONS_MAX_LINKS links
+    as n - 1 additions from the leaves in (links are in topological order)."""
+    if model.n > SUBTREE_ADDITIONS_MAX_LINKS:
+        return jnp.einsum("ij,i...->j...", ancestor_mask(model), x)
+    acc = [x[i] for i in range(model.n)]
+    for i in reversed(range(1, model.n)):
+        p = model.parents[i]
+        if p >= 0:
+            acc[p] = acc[p] + acc[i]
+    return jnp.stack(acc)
+
+
 # ----------------------------------------------------------------------------- first order
 def _kinematics(model: Model, q: Array) -> tuple[Array, Array]:
     """X_i = Ad_{T_i^-1} (one exp per joint, computed once) and ad_{S_i}, both (n, 6, 6)."""
@@ -243,32 +270,28 @@ def _first_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | N
     up, down = anc, anc.T - np.eye(n)  # [j, k]: k ancestor of j (or j) | k strict descendant
     V = anc @ (S * qd[:, None])
     Vp = V - S * qd[:, None]
-    Sdot = _mv(lie.ad(Vp), S)  # ad_{V_p} S
+    Sdot = lie.bracket(Vp, S)  # ad_{V_p} S
     base = jnp.concatenate([jnp.zeros(3, dt), -model.gravity.astype(dt)])  # gravity as base acc.
     own = S * qdd[:, None] + Sdot * qd[:, None]  # joint i's own part of Vdot_i
     A = base + anc @ own
     Ap = A - own
     G = lie.transform_inertia(T, model.inertias)
-    adV = lie.ad(V)
     GV = _mv(G, V)
-    Y = jnp.swapaxes(adV, -1, -2) @ G  # ad*_V G; G ad_V = Y^T (G symmetric)
-    f = _mv(G, A) - _mv(jnp.swapaxes(adV, -1, -2), GV)
+    Y = lie.ad_dual_product(V, G)  # ad*_V G; G ad_V = Y^T (G symmetric)
+    f = _mv(G, A) - lie.ad_dual_product(V, GV[..., None])[..., 0]
     if f_ext is not None:
         f = f - lie.Ad_dual_inv_apply(T, f_ext)
     B = Y + jnp.swapaxes(Y, -1, -2) + _bar(GV)
-    Fs = anc.T @ f  # subtree sums
-    Gs = jnp.einsum("ij,iab->jab", anc, G)
-    Bs = jnp.einsum("ij,iab->jab", anc, B)
-    adS = lie.ad(S)
-    a = _mv(lie.ad(Vp), Sdot) - _mv(adS, Ap)
-    PG = jnp.einsum("jab,ja->jb", Gs, S)  # Gs_j^T S_j (= Gs_j S_j)
-    PB = jnp.einsum("jab,ja->jb", Bs, S)  # Bs_j^T S_j
+    Fs, Gs, Bs = (_subtree_sums(model, x) for x in (f, G, B))
+    a = lie.bracket(Vp, Sdot) - lie.bracket(S, Ap)
+    PG = _mv(Gs, S)  # Gs_j^T S_j (= Gs_j S_j)
+    PB = _mv(jnp.swapaxes(Bs, -1, -2), S)  # Bs_j^T S_j
 
     def block(u: Array, w: Array, d: Array) -> Array:
         """[j, k] = S_j . (Gs_j u_k - Bs_j w_k) for k up the tree from j, S_j . d_k below it."""
-        return up * (PG @ u.T - PB @ w.T) + down * (S @ d.T)
+        return up * (_outer_sum(PG, u) - _outer_sum(PB, w)) + down * _outer_sum(S, d)
 
-    dq = block(a, Sdot, -_mv(jnp.swapaxes(adS, -1, -2), Fs) + _mv(Gs, a) - _mv(Bs, Sdot))
+    dq = block(a, Sdot, -lie.ad_dual_product(S, Fs[..., None])[..., 0] + _mv(Gs, a) - _mv(Bs, Sdot))
     dqd = block(2 * Sdot, S, 2 * _mv(Gs, Sdot) - _mv(Bs, S))
     dqdd = block(S, jnp.zeros_like(S), _mv(Gs, S))
     tau = jnp.einsum("ja,ja->j", S, Fs) + joint_space_terms(model, q, qd, qdd)

@@ -31,6 +31,7 @@ __all__ = [
     "ad",
     "ad_dual",
     "bracket",
+    "ad_dual_product",
     "spatial_inertia",
 ]
 
@@ -257,6 +258,21 @@ def ad(V: ArrayLike) -> Array:
     W, Vv = hat(V[..., :3]), hat(V[..., 3:])
     z = jnp.zeros_like(W)
     return jnp.concatenate([jnp.concatenate([W, z], -1), jnp.concatenate([Vv, W], -1)], -2)
+
+
+def _cross_columns(w: Array, M: Array) -> Array:
+    """w x M[:, j] for every column j: (..., 3), (..., 3, k) -> (..., 3, k)."""
+    w0, w1, w2 = (w[..., i, None] for i in range(3))
+    m0, m1, m2 = (M[..., i, :] for i in range(3))
+    return jnp.stack([w1 * m2 - w2 * m1, w2 * m0 - w0 * m2, w0 * m1 - w1 * m0], -2)
+
+
+def ad_dual_product(V: ArrayLike, M: ArrayLike) -> Array:
+    """ad_V^T M = -[[w] M_w + [v] M_v; [w] M_v] (M = [M_w; M_v]) by cross products, without
+    the 6 x 6 ad matrix: (..., 6), (..., 6, k) -> (..., 6, k)."""
+    V, M = jnp.asarray(V), jnp.asarray(M)
+    w, v, Mw, Mv = V[..., :3], V[..., 3:], M[..., :3, :], M[..., 3:, :]
+    return -jnp.concatenate([_cross_columns(w, Mw) + _cross_columns(v, Mv), _cross_columns(w, Mv)], -2)
 
 
 def bracket(V: ArrayLike, W: ArrayLike) -> Array:
