@@ -199,9 +199,8 @@ def _forward_pass(
         dA = dA + jnp.where(c3 == i, (-adS_i @ XA)[:, None], 0.0)
         dA = jnp.where(c3 == n + i, dA + adVS[:, None], jnp.where(c3 == 2 * n + i, S[:, None], dA))
         GV = G @ V
-        adV = lie.ad(V)
-        f = G @ A - adV.T @ GV - fe
-        df = G @ dA - _pad_cols((_bar(GV) + adV.T @ G) @ dV, 3 * n)
+        f = G @ A - lie.ad_dual_product(V, GV[:, None])[:, 0] - fe
+        df = G @ dA - _pad_cols((_bar(GV) + lie.ad_dual_product(V, G)) @ dV, 3 * n)
         Z = jnp.concatenate([V[:, None], A[:, None], dV, dA], 1)
         return Z, jnp.concatenate([f[:, None], df], 1)
 
@@ -458,15 +457,14 @@ def _contracted_terms(model: Model, X: Array, adS: Array, jet: _Jet, qd: Array, 
     # Bilinear part: Lam^a . f^b + Lam^b . f^a (P + P^T; rows q only, Lam = Lam(q)) and
     # -Lam . (ad*_{V^a} G V^b + ad*_{V^b} G V^a) = V'^T (ad*_Lam G + G ad_Lam) V'.
     P = jnp.einsum("jka,jkb->ab", dLam, df)  # (n, 3n)
-    adL = lie.ad(Lam)
-    K = jnp.swapaxes(adL, -1, -2) @ G
+    K = lie.ad_dual_product(Lam, G)
     K = K + jnp.swapaxes(K, -1, -2)
     VKV = jnp.einsum("jka,jkb->ab", jet.dV, K @ jet.dV)  # (2n, 2n), symmetric
 
     # Weights of the second derivatives in sum_j [Lam_j . f_j^ab + Lam_j^ab . f_j]:
     # alpha . Vdot^ab, beta . V^ab, gamma . Lam^ab (gamma = f).
     alpha = _mv(G, Lam)
-    beta = _mv(_bar(GV), Lam) + _mv(G, _mv(adL, jet.V))  # ad*_Lam G V + G ad_Lam V
+    beta = _mv(_bar(GV), Lam) + _mv(G, lie.bracket(Lam, jet.V))  # ad*_Lam G V + G ad_Lam V
 
     def step(acc, x):
         # Adjoint of Y_i^ab = X_i Y_p^ab + local_i: w_bar_i = w_i + sum_c X_c^T w_bar_c. The
