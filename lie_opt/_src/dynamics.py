@@ -52,7 +52,7 @@ def _forward_pass(model: Model, q: Array, qd: Array, qdd: Array) -> ForwardPass:
         V_p, A_p = parent
         X_i, S_i, qd_i, qdd_i = x
         V = X_i @ V_p + S_i * qd_i
-        A = X_i @ A_p + lie.ad(V) @ S_i * qd_i + S_i * qdd_i
+        A = X_i @ A_p + lie.bracket(V, S_i) * qd_i + S_i * qdd_i
         return V, A
 
     V, A = forward_walk(model, step, base, (X, model.screws, qd, qdd))
@@ -62,9 +62,7 @@ def _forward_pass(model: Model, q: Array, qd: Array, qdd: Array) -> ForwardPass:
 def _body_wrenches(model: Model, fp: ForwardPass, f_ext: Array | None) -> Array:
     """Net wrench each link needs for its own motion: G_i Vdot_i - ad*_{V_i} G_i V_i - F_ext,i."""
     GV = jnp.einsum("nij,nj->ni", model.inertias, fp.V)
-    f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - jnp.einsum(
-        "nji,nj->ni", jax.vmap(lie.ad)(fp.V), GV
-    )
+    f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_product(fp.V, GV[..., None])[..., 0]
     return f if f_ext is None else f - f_ext
 
 
