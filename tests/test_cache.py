@@ -163,24 +163,29 @@ def test_compiler_options_are_lie_opts_own_and_can_be_turned_off(monkeypatch):
 
 def test_fast_compilation_compiles_a_loaded_program_anew(store, monkeypatch, two_link):
     """A stored solve already loaded in this process compiles again once LIE_OPT_FAST_COMPILE=1
-    changes lie_opt's options (and not again after), with the same result to rounding."""
+    changes lie_opt's options (and not again after), with the same result to rounding (the
+    suite compiles at level 0 by XLA_FLAGS, so the two levels differ here only with
+    LIE_OPT_TEST_XLA_OPT=1)."""
     import jax
 
     if jax.default_backend() != "cpu":
         pytest.skip("the fast-compile options are the CPU's")
     compiles = []
-    jax.monitoring.register_event_duration_secs_listener(
-        lambda event, secs, **kw: compiles.append(event) if event.endswith("backend_compile_duration") else None)
-    p = lie_opt.MinEffortProblem(two_link, [0.0, 0.3], [1.0, -0.2], 1.0, 7)
-    solve = lambda: lie_opt.solve(p, "steepest_descent", max_iter=3, throw=False)
-    optimized = solve()
-    monkeypatch.setenv("LIE_OPT_FAST_COMPILE", "1")
-    before = len(compiles)
-    fast = solve()
-    assert len(compiles) > before  # compiled with the new options, not the loaded executable
-    before = len(compiles)
-    solve()
-    assert len(compiles) == before
+    listener = lambda event, secs, **kw: compiles.append(event) if event.endswith("backend_compile_duration") else None
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        p = lie_opt.MinEffortProblem(two_link, [0.0, 0.3], [1.0, -0.2], 1.0, 7)
+        solve = lambda: lie_opt.solve(p, "steepest_descent", max_iter=3, throw=False)
+        optimized = solve()
+        monkeypatch.setenv("LIE_OPT_FAST_COMPILE", "1")
+        before = len(compiles)
+        fast = solve()
+        assert len(compiles) > before  # compiled with the new options, not the loaded executable
+        before = len(compiles)
+        solve()
+        assert len(compiles) == before
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
     assert len(_stored(store)) >= 1
     np.testing.assert_allclose(fast.params, optimized.params, rtol=TOL["fast_vs_optimized_compile"], atol=0)
 

@@ -52,6 +52,8 @@ def test_run_two_link_newton_writes_results(tmp_path, capsys):
 def test_fast_compile_holds_for_the_command_only(tmp_path, monkeypatch, command):
     """--fast-compile gives the command lie_opt's fast-compile options (on a CPU) and leaves the
     caller's afterwards."""
+    import os
+
     import jax
 
     import lie_opt
@@ -64,9 +66,12 @@ def test_fast_compile_holds_for_the_command_only(tmp_path, monkeypatch, command)
     assert cli.main([*command, "--no-cache", "--out", tmp_path]) == 0
     assert cli.main([*command, "--no-cache", "--fast-compile", "--out", tmp_path]) == 0
     after = lie_opt.compiler_options()
+    monkeypatch.setenv("LIE_OPT_FAST_COMPILE", "0")  # a caller's own value is restored too
+    assert cli.main([*command, "--no-cache", "--fast-compile", "--out", tmp_path]) == 0
+    assert os.environ["LIE_OPT_FAST_COMPILE"] == "0"
     if jax.default_backend() == "cpu":
         assert "xla_backend_optimization_level" not in seen[0]
-        assert seen[1]["xla_backend_optimization_level"] == 0
+        assert seen[1]["xla_backend_optimization_level"] == 0 == seen[2]["xla_backend_optimization_level"]
         assert "xla_backend_optimization_level" not in after
 
 

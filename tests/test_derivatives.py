@@ -380,12 +380,14 @@ def test_first_derivatives_match_mujoco_inverse_fd(name):
 
 @pytest.mark.parametrize("limit", [0, 100])  # the ancestor-mask product; the additions
 def test_subtree_sums_add_each_links_descendants(monkeypatch, limit):
-    """Both forms of the subtree sums on a branched tree and a chain, against the sum over each
-    link's descendants taken from the model's ancestor lists."""
+    """Both forms of the subtree sums on a branched tree, a chain and a forest of two trees,
+    against the sum over each link's descendants taken from the model's ancestor lists."""
     from lie_opt._src import derivatives
 
     monkeypatch.setattr(derivatives, "SUBTREE_ADDITIONS_MAX_LINKS", limit)
-    for m in (lie_opt.load_mjcf(branched_tree_xml(seed=1)), model("chain7")):
+    forest = lie_opt.models.rower()
+    assert sum(p < 0 for p in forest.parents) >= 2
+    for m in (lie_opt.load_mjcf(branched_tree_xml(seed=1)), model("chain7"), forest):
         x = np.random.default_rng(m.n).normal(size=(m.n, 6, 6))
         expected = [sum(x[i] for i in range(m.n) if j in m.ancestors(i)) for j in range(m.n)]
         assert_close(derivatives._subtree_sums(m, jnp.asarray(x)), np.stack(expected),

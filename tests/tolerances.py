@@ -43,8 +43,9 @@ TOL = {
     # same operations, but XLA fuses the two modules' loops differently, so a few iterations'
     # rounding differs by ulps (measured 1.4e-16 relative after two steepest-descent steps).
     "stored_vs_traced": 1e-13,
-    # The same program compiled at LLVM's optimization levels 0 and 2: the same operations, but
-    # LLVM may fuse multiply-adds and vectorize sums differently; ulps per iteration, as above.
+    # The same program compiled at LLVM's optimization levels 0 and 2 (with LIE_OPT_TEST_XLA_OPT=1;
+    # the suite's default compiles both at 0): the same operations, but LLVM may fuse
+    # multiply-adds and vectorize sums differently; ulps per iteration, as above.
     "fast_vs_optimized_compile": 1e-13,
     # Work integral qd . tau by Gauss-Legendre (8 nodes a span) against the energy change: the
     # integrand is smooth but not polynomial (trigonometric in q), quadrature error ~1e-12.

@@ -368,7 +368,7 @@ def _parser() -> argparse.ArgumentParser:
                             "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")
         c.add_argument("--fast-compile", action="store_true",
                        help="compile at LLVM's optimization level 0: about half the compile time, "
-                            "2-3x the solve time (on a CPU; LIE_OPT_FAST_COMPILE=1 does the same)")
+                            "2.6-3.4x the solve time (on a CPU; LIE_OPT_FAST_COMPILE=1 does the same)")
     sub.add_parser("robots", help="list the robots of the offline registry", formatter_class=fmt)
     return p
 

@@ -109,16 +109,17 @@ def _outer_sum(A: Array, B: Array) -> Array:
     return sum(A[..., :, None, i] * B[..., None, :, i] for i in range(A.shape[-1]))
 
 
-# Up to this many links the subtree sums are additions from the leaves up (n = 2-14: 1.3-2x
-# faster first derivatives on a CPU); beyond, one product with the ancestor mask runs and
-# compiles faster (n = 28; benchmarks/results/passes_cpu/).
+# Up to this many links the subtree sums are additions from the leaves up (at n = 7 on a CPU
+# they halve the first derivatives' time once the other products are elementwise); beyond,
+# one product with the ancestor mask runs and compiles faster (n = 28;
+# benchmarks/results/passes_cpu/).
 SUBTREE_ADDITIONS_MAX_LINKS = 16
 
 
 def _subtree_sums(model: Model, x: Array) -> Array:
     """sum of x over each link's subtree (the link and its descendants), (n, ...) -> (n, ...):
     ``einsum("ij,i...->j...", ancestor_mask(model), x)``, up to SUBTREE_ADDITIONS_MAX_LINKS links
-    as n - 1 additions from the leaves in (links are in topological order)."""
+    as n - 1 additions from the leaves up (links are in topological order)."""
     if model.n > SUBTREE_ADDITIONS_MAX_LINKS:
         return jnp.einsum("ij,i...->j...", ancestor_mask(model), x)
     acc = [x[i] for i in range(model.n)]
