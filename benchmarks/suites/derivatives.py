@@ -5,7 +5,9 @@ Every JAX figure is jit(vmap(f)) over ``batch`` states, per state = call / batch
 second-derivative tensor runs fewer states at large n (``second_budget`` bytes of intermediates).
 The analytic passes run on the model's own tree walk ("auto"); autodiff runs with the walk
 unrolled (up to n = ``max_loop_autodiff``) and as lax.scan. Pinocchio's rnea and
-computeRNEADerivatives are timed per state in a Python loop.
+computeRNEADerivatives are timed per state in a Python loop ("C++, Python loop"), and with
+ComputeRNEASecondOrderDerivatives (the full tensors) in a C++ loop over the same states
+("C++ loop", ``benchmarks/pinocchio_cpp.py``; skipped with a note where it cannot be built).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import numpy as np
 import lie_opt
 from lie_opt import autodiff
 
-from ..common import fmt_s, rel_err, states, time_fn, time_loop, xml_of
+from .. import pinocchio_cpp
+from ..common import _stats, fmt_s, rel_err, states, time_fn, time_loop, xml_of
 
 
 def variants(model) -> dict:
@@ -76,10 +79,22 @@ def pinocchio_rows(ctx, xml: str, Q, QD, QDD, ref: dict, repeats: int, **fields)
     for quantity, api in (("id", "rnea"), ("first", "computeRNEADerivatives")):
         call = getattr(pin, api)
         t = time_loop(lambda i: call(pm, pd, Q[i], QD[i], QDD[i]), len(Q), repeats)
-        ctx.record(f"pinocchio/{quantity}/n{n}", t, impl="pinocchio", method="C++", quantity=quantity,
-                   n=n, batch=1, dtype="float64 (C++)", api=f"pin.{api}",
+        ctx.record(f"pinocchio/{quantity}/n{n}", t, impl="pinocchio", method="C++, Python loop",
+                   quantity=quantity, n=n, batch=1, dtype="float64 (C++)", api=f"pin.{api}",
                    check_rel_err_vs_lie_opt=checks[quantity], **fields)
         ctx.log(f"  n={n:3d} pinocchio {api}: {fmt_s(t['run']['median'])} per call")
+    exe, note = pinocchio_cpp.timer()
+    if exe is None:
+        return ctx.note(note)
+    out = pinocchio_cpp.run(exe, pm, Q, QD, QDD, repeats)
+    check = rel_err(np.asarray(out["tau0"])[None], ref["id"][:1])
+    for quantity, api in (("id", "rnea"), ("first", "computeRNEADerivatives"),
+                          ("second", "ComputeRNEASecondOrderDerivatives")):
+        t = dict(compile_s=None, run=_stats(out[api]), repeats=repeats, number=len(Q), memory=None)
+        ctx.record(f"pinocchio_cpp/{quantity}/n{n}", t, impl="pinocchio", method="C++ loop",
+                   quantity=quantity, n=n, batch=1, dtype="float64 (C++)", api=f"pinocchio::{api}",
+                   check_rel_err_vs_lie_opt=check, **fields)
+        ctx.log(f"  n={n:3d} pinocchio C++ loop {api}: {fmt_s(t['run']['median'])} per state")
 
 
 def run(cfg: dict, ctx) -> dict:
