@@ -127,7 +127,13 @@ def time_loop(call: Callable[[int], Any], count: int, repeats: int = 7) -> dict:
         for i in range(count):
             call(i)
         samples.append((time.perf_counter() - t0) / count)
-    return dict(compile_s=None, run=_stats(samples[1:]), repeats=repeats, number=count, memory=None)
+    return loop_timing(samples[1:], count)
+
+
+def loop_timing(samples: list[float], count: int) -> dict:
+    """The timing record of a C/C++ peer from its seconds per call, one sample per loop of
+    ``count`` calls (as :func:`time_loop` returns it)."""
+    return dict(compile_s=None, run=_stats(samples), repeats=len(samples), number=count, memory=None)
 
 
 @dataclasses.dataclass

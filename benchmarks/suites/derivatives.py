@@ -20,7 +20,7 @@ import lie_opt
 from lie_opt import autodiff
 
 from .. import pinocchio_cpp
-from ..common import _stats, fmt_s, rel_err, states, time_fn, time_loop, xml_of
+from ..common import fmt_s, loop_timing, rel_err, states, time_fn, time_loop, xml_of
 
 
 def variants(model) -> dict:
@@ -90,7 +90,7 @@ def pinocchio_rows(ctx, xml: str, Q, QD, QDD, ref: dict, repeats: int, **fields)
     check = rel_err(np.asarray(out["tau0"])[None], ref["id"][:1])
     for quantity, api in (("id", "rnea"), ("first", "computeRNEADerivatives"),
                           ("second", "ComputeRNEASecondOrderDerivatives")):
-        t = dict(compile_s=None, run=_stats(out[api]), repeats=repeats, number=len(Q), memory=None)
+        t = loop_timing(out[api], len(Q))
         ctx.record(f"pinocchio_cpp/{quantity}/n{n}", t, impl="pinocchio", method="C++ loop",
                    quantity=quantity, n=n, batch=1, dtype="float64 (C++)", api=f"pinocchio::{api}",
                    check_rel_err_vs_lie_opt=check, **fields)
