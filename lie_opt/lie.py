@@ -7,6 +7,7 @@ from lie_opt._src.lie import Ad_dual_inv_apply as Ad_dual_inv_apply
 from lie_opt._src.lie import Ad_inv as Ad_inv
 from lie_opt._src.lie import ad as ad
 from lie_opt._src.lie import ad_dual as ad_dual
+from lie_opt._src.lie import ad_dual_apply as ad_dual_apply
 from lie_opt._src.lie import ad_dual_product as ad_dual_product
 from lie_opt._src.lie import bracket as bracket
 from lie_opt._src.lie import exp as exp

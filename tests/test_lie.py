@@ -226,6 +226,7 @@ def test_duals_are_transposes():
             assert_close(lie.ad_dual_product(Vs, M), expected, "lie_identity", f"ad_V^T M, k = {k}")
         # Power is frame independent: <Ad*_T F, V> = <F, Ad_T V>.
         F = rng.normal(size=6)
+        assert_close(lie.ad_dual_apply(V, F), np.asarray(lie.ad(V)).T @ F, "lie_identity", "ad_V^T F")
         assert_close(
             (np.asarray(lie.Ad_dual(T)) @ F) @ V, F @ (np.asarray(lie.Ad(T)) @ V),
             "lie_identity", "power pairing",

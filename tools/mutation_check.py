@@ -218,18 +218,18 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_lie.py::test_duals_are_transposes", T + "test_derivatives.py::test_analytic_derivatives")),
     "gyroscopic_sign": Mutation(  # + ad*_V G V in the link wrenches
         S + "dynamics.py",
-        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_product(',
-        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + lie.ad_dual_product(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_apply(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + lie.ad_dual_apply(',
         (T + "test_dynamics.py",)),
     "gyroscopic_sign/forward_dynamics": Mutation(
         S + "dynamics.py",
-        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_product(',
-        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + lie.ad_dual_product(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_apply(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + lie.ad_dual_apply(',
         (T + "test_dynamics.py::test_forward_dynamics_matches_mj_forward",)),
     "gyroscopic_sign/energy_balance": Mutation(
         S + "dynamics.py",
-        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_product(',
-        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + lie.ad_dual_product(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_apply(',
+        'f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) + lie.ad_dual_apply(',
         (T + "test_dynamics.py::test_energy_balance_along_a_spline_motion",)),
     "contracted_hessian_dropped_term": Mutation(  # the V'^T K V' term of lam . d2tau
         S + "derivatives.py",

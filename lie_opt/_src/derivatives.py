@@ -200,7 +200,7 @@ def _forward_pass(
         dA = dA + jnp.where(c3 == i, (-adS_i @ XA)[:, None], 0.0)
         dA = jnp.where(c3 == n + i, dA + adVS[:, None], jnp.where(c3 == 2 * n + i, S[:, None], dA))
         GV = G @ V
-        f = G @ A - lie.ad_dual_product(V, GV[:, None])[:, 0] - fe
+        f = G @ A - lie.ad_dual_apply(V, GV) - fe
         df = G @ dA - _pad_cols((_bar(GV) + lie.ad_dual_product(V, G)) @ dV, 3 * n)
         Z = jnp.concatenate([V[:, None], A[:, None], dV, dA], 1)
         return Z, jnp.concatenate([f[:, None], df], 1)
@@ -278,7 +278,7 @@ def _first_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | N
     G = lie.transform_inertia(T, model.inertias)
     GV = _mv(G, V)
     Y = lie.ad_dual_product(V, G)  # ad*_V G; G ad_V = Y^T (G symmetric)
-    f = _mv(G, A) - lie.ad_dual_product(V, GV[..., None])[..., 0]
+    f = _mv(G, A) - lie.ad_dual_apply(V, GV)
     if f_ext is not None:
         f = f - lie.Ad_dual_inv_apply(T, f_ext)
     B = Y + jnp.swapaxes(Y, -1, -2) + _bar(GV)
@@ -291,7 +291,7 @@ def _first_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | N
         """[j, k] = S_j . (Gs_j u_k - Bs_j w_k) for k up the tree from j, S_j . d_k below it."""
         return up * (_outer_sum(PG, u) - _outer_sum(PB, w)) + down * _outer_sum(S, d)
 
-    dq = block(a, Sdot, -lie.ad_dual_product(S, Fs[..., None])[..., 0] + _mv(Gs, a) - _mv(Bs, Sdot))
+    dq = block(a, Sdot, -lie.ad_dual_apply(S, Fs) + _mv(Gs, a) - _mv(Bs, Sdot))
     dqd = block(2 * Sdot, S, 2 * _mv(Gs, Sdot) - _mv(Bs, S))
     dqdd = block(S, jnp.zeros_like(S), _mv(Gs, S))
     tau = jnp.einsum("ja,ja->j", S, Fs) + joint_space_terms(model, q, qd, qdd)

@@ -62,7 +62,7 @@ def _forward_pass(model: Model, q: Array, qd: Array, qdd: Array) -> ForwardPass:
 def _body_wrenches(model: Model, fp: ForwardPass, f_ext: Array | None) -> Array:
     """Net wrench each link needs for its own motion: G_i Vdot_i - ad*_{V_i} G_i V_i - F_ext,i."""
     GV = jnp.einsum("nij,nj->ni", model.inertias, fp.V)
-    f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_product(fp.V, GV[..., None])[..., 0]
+    f = jnp.einsum("nij,nj->ni", model.inertias, fp.A) - lie.ad_dual_apply(fp.V, GV)
     return f if f_ext is None else f - f_ext
 
 

@@ -32,6 +32,7 @@ __all__ = [
     "ad_dual",
     "bracket",
     "ad_dual_product",
+    "ad_dual_apply",
     "spatial_inertia",
 ]
 
@@ -273,6 +274,12 @@ def ad_dual_product(V: ArrayLike, M: ArrayLike) -> Array:
     V, M = jnp.asarray(V), jnp.asarray(M)
     w, v, Mw, Mv = V[..., :3], V[..., 3:], M[..., :3, :], M[..., 3:, :]
     return -jnp.concatenate([_cross_columns(w, Mw) + _cross_columns(v, Mv), _cross_columns(w, Mv)], -2)
+
+
+def ad_dual_apply(V: ArrayLike, F: ArrayLike) -> Array:
+    """ad_V^T F = -(w x F_w + v x F_v, w x F_v) for (..., 6) twists V and wrenches F, without the
+    6 x 6 ad matrix."""
+    return ad_dual_product(V, jnp.asarray(F)[..., None])[..., 0]
 
 
 def bracket(V: ArrayLike, W: ArrayLike) -> Array:
