@@ -193,6 +193,21 @@ MUTATIONS: dict[str, Mutation] = {
         "        key = (path, repr(compiler_options()))",
         "        key = (path, '')",
         (T + "test_cache.py::test_fast_compilation_compiles_a_loaded_program_anew",)),
+    "no_parameters_eigen_floor": Mutation(  # the eigenvalue floor of an empty Hessian fails
+        S + "solvers.py",
+        "jnp.max(jnp.abs(lam), initial=0.0)",
+        "jnp.max(jnp.abs(lam))",
+        (T + "test_solvers.py::test_a_problem_without_free_parameters_is_its_trajectorys_cost",)),
+    "no_parameters_bfgs_stand_in": Mutation(  # BFGS's stand-in direction indexes an empty vector
+        S + "solvers.py",
+        "    e = (jnp.arange(theta.shape[0]) == 0).astype(theta.dtype)",
+        "    e = jnp.zeros_like(theta).at[0].set(1.0)",
+        (T + "test_solvers.py::test_a_problem_without_free_parameters_is_its_trajectorys_cost",)),
+    "no_parameters_multistart": Mutation(  # np.tile of an empty guess is a read-only view
+        S + "solvers.py",
+        "np.repeat(line[None], int(num_starts), axis=0)",
+        "np.tile(line, (int(num_starts), 1))",
+        (T + "test_solvers.py::test_a_problem_without_free_parameters_is_its_trajectorys_cost",)),
     "fast_compile_leaks": Mutation(  # --fast-compile stays on after the command
         S + "cli.py",
         '            os.environ.pop("LIE_OPT_FAST_COMPILE", None)',

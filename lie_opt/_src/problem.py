@@ -75,7 +75,9 @@ class MinEffortProblem:
       start, goal: (nc,) positions or (3, nc) rows (q, qd, qdd) at t = 0 and t = T, of the
         spline coordinates (every joint for trees; the independent joints for closed chains).
       duration: T > 0 (the initial value when ``free_time``).
-      num_control_points, degree, nodes_per_span: the spline (eqs. [5]-[7]) and quadrature.
+      num_control_points, degree, nodes_per_span: the spline (eqs. [5]-[7]) and quadrature;
+        at least 6 control points (three fixed by each boundary); with exactly 6 the spline has
+        no free parameters and a solve returns it, converged at iteration 0.
       weight: W, (m,) diagonal or (m, m) positive definite, for tau^T W tau (default identity).
       terms: extra cost densities f(t, q, qd, qdd, tau) -> scalar, integrated over time.
       free_time: optimize the duration too, T = duration * exp(theta[-1]), with cost

@@ -225,7 +225,7 @@ def modified_newton_direction(H: Array, g: Array, eps: float) -> Array:
     """d = -H_+^-1 g with H_+ = Q |Lambda|_eps Q^T: eigenvalues reflected and clipped below at
     eps * max|lambda| (always a descent direction; Newton's step where H is positive definite)."""
     lam, Q = jnp.linalg.eigh(H)
-    floor = eps * jnp.maximum(jnp.max(jnp.abs(lam)), 1e-300)
+    floor = eps * jnp.maximum(jnp.max(jnp.abs(lam), initial=0.0), 1e-300)  # initial: no parameters
     lam_mod = jnp.maximum(jnp.abs(lam), floor)
     return -(Q @ ((Q.T @ g) / lam_mod))
 
@@ -269,7 +269,7 @@ def _bfgs_step(ctx: _Context, x: Point, s: SolverState, running: Array):
     # A stopped member (under vmap) searches a stand-in instead, t -> |t - e|^2 / 2 from t = 0
     # along e, whose first trial meets the strong Wolfe conditions: it ends optax's zoom loop at
     # once instead of running it for max_linesearch_steps (its step is discarded).
-    e = jnp.zeros_like(theta).at[0].set(1.0)
+    e = (jnp.arange(theta.shape[0]) == 0).astype(theta.dtype)  # e_0 (empty without parameters)
     value_fn = lambda t: jnp.where(running, ctx.f(t), 0.5 * jnp.sum((t - e) ** 2))
     pick = lambda real, stand_in: jnp.where(running, real, stand_in)
     step, ls_state = ctx.linesearch.update(
@@ -735,8 +735,8 @@ def multistart_guesses(problem: MinEffortProblem, num_starts: int, seed: int = 0
     sigma = spread * np.where(np.isfinite(width), width, span)  # (nc,)
     noise = np.random.default_rng(seed).normal(size=(int(num_starts), kf, nc)) * sigma
     noise[0] = 0.0
-    guesses = np.tile(line, (int(num_starts), 1))
-    guesses[:, : kf * nc] += noise.reshape(int(num_starts), -1)
+    guesses = np.repeat(line[None], int(num_starts), axis=0)
+    guesses[:, : kf * nc] += noise.reshape(int(num_starts), kf * nc)
     return guesses
 
 
