@@ -198,20 +198,20 @@ def test_problem_started_at_its_optimum_converges_at_iteration_zero(lift, newton
 
 
 def test_a_problem_without_free_parameters_is_its_trajectorys_cost(two_link):
-    """Six control points fix the whole spline (three by each boundary): Newton and BFGS return
-    it at iteration 0, converged, with the problem's own cost there, alone and as a (vmapped)
-    multistart; the gradient of that cost in the duration matches its finite difference."""
+    """Six control points fix the whole spline (three by each boundary): Newton alone and a
+    (vmapped) BFGS multistart return it at iteration 0, converged, with the problem's own cost
+    there; the gradient of that cost in the duration matches its finite difference."""
     p = lie_opt.MinEffortProblem(two_link, start=[-PI / 2, 0.0], goal=[PI / 2, 0.0], duration=1.0,
                                  num_control_points=6)
     assert p.num_params == 0
     empty = jnp.zeros(0)
     J = float(p.cost(empty))
-    for method in ("newton", "bfgs"):
-        r = lie_opt.solve(p, method)
-        assert r.converged and int(r.iterations) == 0 and r.params.shape == (0,), method
-        assert_close(r.cost, J, "batch_vs_solo_cost", method)
-    best, members = lie_opt.solve_multistart(p, 3)
+    r = lie_opt.solve(p, "newton")
+    assert r.converged and int(r.iterations) == 0 and r.params.shape == (0,)
+    assert_close(r.cost, J, "batch_vs_solo_cost", "newton")
+    best, members = lie_opt.solve_multistart(p, 3, method="bfgs")
     assert np.all(np.asarray(members.status) == Status.CONVERGED)
+    assert np.all(np.asarray(members.iterations) == 0)
     assert_close(best.cost, J, "batch_vs_solo_cost", "multistart")
     dJ = jax.grad(lambda T: lie_opt.solve(p.with_boundary(duration=T)).cost)(1.0)
     h = 1e-6
