@@ -1,5 +1,5 @@
 """XLA's CPU compiler options for lie_opt's programs: compile time and run time of the Newton solve
-program with XLA's defaults and with ``lie_opt.compiler_options()``, side by side.
+program with XLA's defaults (or other options) and with ``lie_opt.compiler_options()``, side by side.
 
 For each case: one lowered solve program, compiled twice in the same process (the order
 alternates between cases, so neither option always pays one-time start-up costs), then the two
@@ -11,11 +11,16 @@ compilation cache is off.
 
 ``--passes``: the per-state passes instead (first derivatives and the contracted Hessian,
 jit(vmap) over 1024 random states of random_chain_7 and random_chain_28), the same way.
+``--extra JSON``: instead of XLA's defaults, lie_opt's options plus these (e.g.
+``'{"xla_disable_hlo_passes": "while-loop-invariant-code-motion"}'``), named "extra".
+``--batch B``: the program of ``solve_batch`` over B boundary pairs (the case's start and goal
+moved by seeded uniform draws of +-0.05 rad) instead of the solo solve.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -29,7 +34,17 @@ from benchmarks import common  # noqa: E402
 CASES = ("two_link", "closed_chain", "rower", "panda")
 
 
-def measure(case: str, repeats: int, options_first: bool) -> dict:
+def _variants(extra: dict | None) -> dict:
+    """{"lie_opt": lie_opt's options, other: XLA's defaults (None) or lie_opt's plus ``extra``}."""
+    import lie_opt
+
+    base = lie_opt.compiler_options()
+    return {"lie_opt": base, "xla_defaults": None} if extra is None else \
+        {"lie_opt": base, "extra": dict(base or {}, **extra)}
+
+
+def measure(case: str, repeats: int, options_first: bool, extra: dict | None = None,
+            batch: int | None = None) -> dict:
     import jax
     import numpy as np
 
@@ -38,29 +53,36 @@ def measure(case: str, repeats: int, options_first: bool) -> dict:
     cs = lie_opt.models.case_study(case)
     p = lie_opt.MinEffortProblem(cs["model"], cs["start"], cs["goal"], cs["duration"],
                                  cs["num_control_points"], **cs["closed_kwargs"])
-    theta = p.initial_guess()
-    solve = lambda p, th: lie_opt.solve(p, "newton", init=th, throw=False, matmul_precision=None)
+    if batch is None:
+        args = (p, p.initial_guess())
+        solve = lambda p, th: lie_opt.solve(p, "newton", init=th, throw=False, matmul_precision=None)
+    else:
+        rng = np.random.default_rng(0)
+        args = tuple(np.asarray(x) + rng.uniform(-0.05, 0.05, (batch, p.num_coordinates))
+                     for x in (cs["start"], cs["goal"]))
+        solve = lambda s, g: lie_opt.solve_batch(p, s, g, method="newton", matmul_precision=None)
     with jax.default_matmul_precision("float32"):
-        lowered = jax.jit(solve).trace(p, theta).lower()
-    variants = {"xla_defaults": None, "lie_opt": lie_opt.compiler_options()}
-    order = ["lie_opt", "xla_defaults"] if options_first else ["xla_defaults", "lie_opt"]
-    compiled, row = {}, dict(case=case, compiled_first=order[0], options=variants["lie_opt"])
+        lowered = jax.jit(solve).trace(*args).lower()
+    variants = _variants(extra)
+    other = next(k for k in variants if k != "lie_opt")
+    order = ["lie_opt", other] if options_first else [other, "lie_opt"]
+    compiled, row = {}, dict(case=case, batch=batch, compiled_first=order[0], options=variants)
     for name in order:
         t0 = time.perf_counter()
         compiled[name] = lowered.compile(variants[name]) if variants[name] else lowered.compile()
         row[f"compile_s_{name}"] = time.perf_counter() - t0
-    results = {k: jax.block_until_ready(c(p, theta)) for k, c in compiled.items()}
+    results = {k: jax.block_until_ready(c(*args)) for k, c in compiled.items()}
     walls = {k: [] for k in compiled}
     for _ in range(repeats):
         for k, c in compiled.items():
             t0 = time.perf_counter()
-            jax.block_until_ready(c(p, theta))
+            jax.block_until_ready(c(*args))
             walls[k].append(time.perf_counter() - t0)
     for k, w in walls.items():
         row[f"run_min_s_{k}"] = min(w)
         row[f"run_median_s_{k}"] = float(np.median(w))
-        row[f"iterations_{k}"] = int(results[k].iterations)
-        row[f"cost_{k}"] = float(results[k].cost)
+        row[f"iterations_{k}"] = int(np.max(results[k].iterations))
+        row[f"cost_{k}"] = float(np.sum(results[k].cost))  # a batch: the members' sum
     return row
 
 
@@ -120,6 +142,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--passes", action="store_true", help="the per-state passes instead of the cases")
+    ap.add_argument("--extra", type=json.loads, default=None,
+                    help="JSON options added to lie_opt's, set against lie_opt's (default: XLA's defaults)")
+    ap.add_argument("--batch", type=int, default=None, help="solve_batch over this many pairs")
     args = ap.parse_args(argv)
     common.setup_jax("cpu", "float64")
     if args.passes:
@@ -128,13 +153,14 @@ def main(argv=None) -> int:
         return 0
     rows = []
     for i, case in enumerate(args.cases):
-        r = measure(case, args.repeats, options_first=i % 2 == 0)
+        r = measure(case, args.repeats, options_first=i % 2 == 0, extra=args.extra, batch=args.batch)
         rows.append(r)
-        print(f"{case:13s} compile {r['compile_s_xla_defaults']:6.2f} s (XLA defaults) -> "
+        o = "xla_defaults" if args.extra is None else "extra"
+        print(f"{case:13s} compile {r[f'compile_s_{o}']:6.2f} s ({o}) -> "
               f"{r['compile_s_lie_opt']:6.2f} s (lie_opt); run min/median "
-              f"{r['run_min_s_xla_defaults'] * 1e3:8.1f}/{r['run_median_s_xla_defaults'] * 1e3:8.1f} ms -> "
+              f"{r[f'run_min_s_{o}'] * 1e3:8.1f}/{r[f'run_median_s_{o}'] * 1e3:8.1f} ms -> "
               f"{r['run_min_s_lie_opt'] * 1e3:8.1f}/{r['run_median_s_lie_opt'] * 1e3:8.1f} ms; "
-              f"iterations {r['iterations_xla_defaults']}/{r['iterations_lie_opt']} "
+              f"iterations {r[f'iterations_{o}']}/{r['iterations_lie_opt']} "
               f"(compiled first: {r['compiled_first']})", flush=True)
     common.write_json(args.out, dict(machine=common.machine(), command=" ".join(sys.argv),
                                      repeats=args.repeats, rows=rows))

@@ -44,7 +44,7 @@ class FirstOrderTerms(NamedTuple):
 def first_order_terms(dyn: "ClosedChainDynamics", qa: Array, qda: Array, qdda: Array) -> FirstOrderTerms:
     """Everything the analytic first derivatives need (docs/closed_chains.md §6)."""
     model, n, na = dyn.model, dyn.model.n, len(dyn.independent)
-    dep, rows = dyn.idx_dependent, dyn.idx_rows
+    rows = dyn.idx_rows
     q, qd, qdd, J, Jp, S = dyn.kinematics(qa, qda, qdda)
     Jp_inv = jnp.linalg.inv(Jp)
     # One jet serves the first and the second derivatives (unused entries are dead code in a
@@ -54,17 +54,16 @@ def first_order_terms(dyn: "ClosedChainDynamics", qa: Array, qda: Array, qdda: A
     dJ_u, dJ_qd, d2J_uqd = jet[1][:, 0, 0], jet[4][0, 0, 0], jet[5][:, 0, 0]  # (na, r, n), (r, n), (na, r, n)
     dJ = jet[2][0, :, 0]  # (n, r, n): dJ / dq_l, so dJ[u] = sum_l u_l dJ[l]
     # dS_i = [0; -J_p^-1 dJ[u_i] S]
-    dS = jnp.zeros((na, n, na), q.dtype).at[:, dep].set(-jnp.einsum("pr,irn,nk->ipk", Jp_inv, dJ_u, S))
+    dS = dyn.join(jnp.zeros((na, na, na), q.dtype), -jnp.einsum("pr,irn,nk->ipk", Jp_inv, dJ_u, S), axis=1)
     dqd_dqa = jnp.einsum("ink,k->ni", dS, qda)  # (n, na)
     # d qdd / d qd_a,i = [0; -J_p^-1 (dJ[u_i] qd + dJ[qd] u_i)]
-    dqdd_dqda = jnp.zeros((n, na), q.dtype).at[dep].set(
-        -Jp_inv @ (jnp.einsum("irn,n->ri", dJ_u, qd) + dJ_qd @ S)
-    )
+    zero = jnp.zeros((na, na), q.dtype)
+    dqdd_dqda = dyn.join(zero, -Jp_inv @ (jnp.einsum("irn,n->ri", dJ_u, qd) + dJ_qd @ S))
     # d qdd / d q_a,i (qdd_a fixed), from J qdd + dJ[qd] qd = 0 differentiated along u_i:
     dJ_dqd = jnp.einsum("li,lrn->irn", dqd_dqa, dJ)  # (na, r, n): dJ[d qd / d q_a,i]
     rhs = (jnp.einsum("irn,n->ri", dJ_u, qdd) + jnp.einsum("irn,n->ri", d2J_uqd + dJ_dqd, qd)
            + dJ_qd @ dqd_dqa)
-    dqdd_dq = jnp.zeros((n, na), q.dtype).at[dep].set(-Jp_inv @ rhs)
+    dqdd_dq = dyn.join(zero, -Jp_inv @ rhs)
     Z = jnp.zeros((n, na), q.dtype)
     E = jnp.block([[S, Z, Z], [dqd_dqa, S, Z], [dqdd_dq, dqdd_dqda, S]])  # (3n, 3na)
     tau_red, D_red = first_order(model, q, qd, qdd, dyn.f_ext)
@@ -80,7 +79,7 @@ def kinematic_curvature(dyn: "ClosedChainDynamics", t: FirstOrderTerms, g: Array
     projection's curvature by its jet (docs/closed_chains.md §7)."""
     n, na = dyn.model.n, len(dyn.independent)
     q, qd, qdd, S, E, r, dS = t.q, t.qd, t.qdd, t.S, t.E, t.r, t.dS
-    dep, Jp_inv = dyn.idx_dependent, t.Jp_inv
+    Jp_inv = t.Jp_inv
     jet = t.jet  # bits: 1 s_i, 2 e_l, 4 qd
     dJ, dJqd = jet[2][0, :, 0], jet[6][0, :, 0]  # (n, r, n): d/dq_l of J and of dJ[qd]
     zero = jnp.zeros((2 * na, n) + dJ.shape[1:], q.dtype)  # q_a = 0 for the qd_a, qdd_a columns
@@ -99,7 +98,7 @@ def kinematic_curvature(dyn: "ClosedChainDynamics", t: FirstOrderTerms, g: Array
 
     def solve(rhs, axis=-1):  # x with J x + rhs = 0 along `axis` (rows -> joints), x_indep = 0
         rhs = jnp.moveaxis(rhs, axis, -1)
-        x = jnp.zeros(rhs.shape[:-1] + (n,), q.dtype).at[..., dep].set(-rhs @ Jp_inv.T)
+        x = dyn.join(jnp.zeros(rhs.shape[:-1] + (na,), q.dtype), -rhs @ Jp_inv.T, axis=-1)
         return jnp.moveaxis(x, -1, axis)
 
     q2 = solve(ein("arn,nb->abr", DJq, Q))  # (3na, 3na, n)
@@ -121,19 +120,20 @@ def kinematic_curvature(dyn: "ClosedChainDynamics", t: FirstOrderTerms, g: Array
     )  # (na, na, n, na)
     d2P = jax.vmap(jax.vmap(lambda a, b, c: dyn.projection_jet([S, a, b, c])[3], (None, 0, 0)),
                    (0, None, 0))(dS, dS, d2S)
-    return K.at[:na, :na].add(ein("m,ikmn,n->ik", lam, d2P, r))
+    return K + jnp.pad(ein("m,ikmn,n->ik", lam, d2P, r), [(0, 2 * na), (0, 2 * na)])
 
 
 def _torques_and_jacobian(dyn: "ClosedChainDynamics", t: FirstOrderTerms) -> tuple[Array, Array]:
     D = t.P @ t.D_red @ t.E
-    return t.P @ t.r, D.at[:, : len(dyn.independent)].add(jnp.einsum("imn,n->mi", t.dP, t.r))
+    na = len(dyn.independent)
+    return t.P @ t.r, D + jnp.pad(jnp.einsum("imn,n->mi", t.dP, t.r), [(0, 0), (0, 2 * na)])
 
 
 def _contracted_hessian(dyn: "ClosedChainDynamics", t: FirstOrderTerms, lam: Array) -> Array:
     na = len(dyn.independent)
     nu = t.P.T @ lam
     C = inverse_dynamics_contracted_hessian(dyn.model, t.q, t.qd, t.qdd, nu, dyn.f_ext)
-    Jnu = jnp.zeros((dyn.model.n, 3 * na), C.dtype).at[:, :na].set(jnp.einsum("imn,m->ni", t.dP, lam))
+    Jnu = jnp.pad(jnp.einsum("imn,m->ni", t.dP, lam), [(0, 0), (0, 2 * na)])
     cross = Jnu.T @ (t.D_red @ t.E)
     H = t.E.T @ C @ t.E + cross + cross.T + kinematic_curvature(dyn, t, t.D_red.T @ nu, lam)
     return 0.5 * (H + H.T)

@@ -28,7 +28,21 @@ from .model import Model
 from .pytree import pytree_dataclass, set_fields, static_field
 from .status import Status
 
-__all__ = ["ClosedChainDynamics"]
+__all__ = ["ClosedChainDynamics", "permute"]
+
+
+def permute(x: Array, order: np.ndarray, axis: int = 0) -> Array:
+    """x[order] along ``axis`` for a static index array, as slices of x's consecutive runs and one
+    concatenation (a gather or scatter with constant indices would cost a loop under vmap)."""
+    runs: list[list[int]] = []
+    for k in np.asarray(order, dtype=int).tolist():
+        if runs and runs[-1][1] == k:
+            runs[-1][1] += 1
+        else:
+            runs.append([k, k + 1])
+    if runs == [[0, x.shape[axis]]]:
+        return x
+    return jnp.concatenate([jax.lax.slice_in_dim(x, a, b, axis=axis) for a, b in runs], axis)
 
 
 # ----------------------------------------------------------------------------- dependent solve
@@ -216,8 +230,14 @@ class ClosedChainDynamics(Dynamics):
 
     def assemble(self, qa: Array, qp: Array) -> Array:
         """Every joint's value (n,) from the independent (na,) and dependent (n - na,) ones."""
-        n = self.model.n
-        return jnp.zeros(n, qa.dtype).at[self.idx_independent].set(qa).at[self.idx_dependent].set(qp)
+        return self.join(qa, qp)
+
+    def join(self, independent: Array, dependent: Array, axis: int = 0) -> Array:
+        """The array in joint order (n along ``axis``) from its independent (na) and dependent
+        (n - na) parts along ``axis``, by static slices (no scatter: under vmap XLA's CPU backend
+        turns every scatter into a loop)."""
+        order = np.argsort(np.asarray(self.independent + self.dependent, dtype=int))
+        return permute(jnp.concatenate([independent, dependent], axis), order, axis)
 
     # ------------------------------------------------------------------ the interface
     @property
@@ -257,11 +277,10 @@ class ClosedChainDynamics(Dynamics):
         Jp, Ja = J[:, self.idx_dependent], J[:, self.idx_independent]
         H = -jnp.linalg.solve(Jp, Ja)
         na = len(self.independent)
-        S = jnp.zeros((self.model.n, na), qa.dtype).at[self.idx_independent].set(jnp.eye(na, dtype=qa.dtype))
-        S = S.at[self.idx_dependent].set(H)
+        S = self.join(jnp.eye(na, dtype=qa.dtype), H)
         qd = S @ qda
         w = constraint_jacobian_derivative(self.model, q, qd)[self.idx_rows] @ qd  # Jdot qd
-        qdd = S @ qdda + jnp.zeros_like(q).at[self.idx_dependent].set(-jnp.linalg.solve(Jp, w))
+        qdd = S @ qdda + self.join(jnp.zeros(na, q.dtype), -jnp.linalg.solve(Jp, w))
         return q, qd, qdd, J, Jp, S
 
     def full_state(self, qa, qda, qdda):

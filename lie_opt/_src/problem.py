@@ -312,13 +312,12 @@ class MinEffortProblem:
                 return val, g_u, None
             Hz = jax.hessian(L)(z)
             # Map z = (x, tau(x), T) -> u = (x, T): dz/du = [[I, 0], [D, 0], [0, 1]].
-            E = jnp.zeros((3 * n + m + 1, 3 * n + 1), x.dtype)
-            E = E.at[: 3 * n, : 3 * n].set(jnp.eye(3 * n, dtype=x.dtype))
-            E = E.at[3 * n : 3 * n + m, : 3 * n].set(D)
-            E = E.at[-1, -1].set(1.0)
+            z1, z3n = jnp.zeros((1, 1), x.dtype), jnp.zeros((1, 3 * n), x.dtype)
+            E = jnp.block([[jnp.eye(3 * n, dtype=x.dtype), z1.repeat(3 * n, 0)],
+                           [D, z1.repeat(m, 0)], [z3n, z1 + 1.0]])
             H_u = E.T @ Hz @ E
             if hessian == "exact":
-                H_u = H_u.at[: 3 * n, : 3 * n].add(H2)
+                H_u = H_u + jnp.pad(H2, [(0, 1), (0, 1)])
             return val, g_u, H_u
 
         vals, G, H = jax.vmap(per_sample)(self.spline.nodes, self.spline.weights, U)

@@ -372,10 +372,12 @@ def _method(method, derivatives, hessian, max_iter, max_ls, gtol, atol) -> _Meth
         )
         status = jnp.where((status == Status.RUNNING) & ~ok, Status.LINE_SEARCH_FAILED, status)
         move = status == Status.RUNNING
-        h = s.history
+        # Entries k (and k + 1) as selects, not scatters: under vmap k differs per member, and
+        # XLA's CPU backend runs a batched scatter as a loop over the members.
+        h, slot = s.history, jnp.arange(max_iter + 1)
         history = History(
-            h.cost.at[k].set(x.cost), h.grad_norm.at[k].set(gnorm),
-            h.step.at[k + 1].set(jnp.where(move, jnp.linalg.norm(step), h.step[k + 1])),
+            jnp.where(slot == k, x.cost, h.cost), jnp.where(slot == k, gnorm, h.grad_norm),
+            jnp.where(move & (slot == k + 1), jnp.linalg.norm(step), h.step),
         )
         return SolverState(
             theta=jnp.where(move, x.theta + step, x.theta), cost=x.cost, grad=x.grad,
