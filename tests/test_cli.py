@@ -131,6 +131,31 @@ def test_solve_bad_arguments_are_clear_errors(tmp_path, argv, message):
     assert message in str(e.value)
 
 
+def test_output_and_model_file_errors_are_one_line(tmp_path):
+    """An --out that is a file and a MODEL file that is no model exit with one "lie-opt: ..."
+    line naming them (before anything compiles)."""
+    taken = tmp_path / "taken"
+    taken.write_text("")
+    solve = ["solve", "two_link", "--start", "zero", "--goal", "goal", "--duration", "1"]
+    with pytest.raises(SystemExit) as e:
+        cli.main([*solve, "--out", taken])
+    assert str(e.value).startswith(f"lie-opt: --out '{taken}': cannot make that folder")
+    junk = tmp_path / "junk.xml"
+    junk.write_text("<mujoco><worldbody><body></mujoco>")
+    with pytest.raises(SystemExit) as e:
+        cli.main(["solve", junk, "--start", "0", "--goal", "1", "--duration", "1", "--out", tmp_path])
+    assert str(e.value).startswith(f"lie-opt: MODEL '{junk}': ") and "MJCF" in str(e.value)
+
+
+def test_summary_is_strict_json_with_nan_as_null():
+    """A failed solve's NaN cost is written as null: summary.json stays strict JSON."""
+    summary = dict(cost=float("nan"), methods={"newton": dict(cost=float("inf"), iterations=3)},
+                   costs=[1.5, float("-inf")], name="x")
+    text = json.dumps(cli._json_safe(summary), allow_nan=False)
+    assert json.loads(text) == dict(cost=None, methods={"newton": dict(cost=None, iterations=3)},
+                                    costs=[1.5, None], name="x")
+
+
 def test_commands_trace_the_walks_of_larger_models_as_scans():
     """A command solves once, so models beyond SCAN_BEYOND links get scanned walks (faster to
     compile); smaller models and a walk the model asks for are left as they are."""

@@ -304,6 +304,20 @@ def test_bad_input(four_bar, arm):
     # too few actuators
     with pytest.raises(ValueError, match="under-actuated"):
         closed.ClosedChainDynamics(four_bar, independent=("rocker", "crank"))
+    # options of the dependent solve and the closure statuses, each named
+    n = four_bar.n
+    for name, value, message in [
+        ("applied_torques", np.full(n, np.nan), "applied_torques: expected finite"),
+        ("reference", np.full(n, np.nan), "reference: expected finite"),
+        ("max_iter", -1, "max_iter: expected an int >= 0"),
+        ("continuation_steps", 2.5, "continuation_steps: expected an int"),
+        ("newton_tol", np.nan, "newton_tol: expected a finite number"),
+        ("closure_tol", 0.0, "closure_tol: expected a finite number > 0"),
+        ("singular_tol", -1.0, "singular_tol"),
+        ("independent", [0, 1.5], "independent: expected an int"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            closed.ClosedChainDynamics(four_bar, **{name: value})
     # an actuator singularity: the parallelogram's crank parallel to the upper arm (j3 - j2 = pi/2)
     dyn = closed.ClosedChainDynamics(arm)
     z = jnp.zeros(3)

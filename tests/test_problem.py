@@ -161,6 +161,14 @@ def test_bad_problem_arguments_name_the_argument(two_link):
         lie_opt.MinEffortProblem(two_link, [0, 0], [1, 1], 1.0, num_control_points=5)
     with pytest.raises(ValueError, match="weight"):
         lie_opt.MinEffortProblem(two_link, [0, 0], [1, 1], 1.0, weight=[1.0, -1.0])
+    # a negative penalty weight would reward breaking the limits: refused, as NaN is
+    for name, value in [("limit_weight", -1.0), ("limit_weight", np.nan), ("time_weight", -100.0),
+                        ("time_weight", np.inf), ("limit_weight", [1.0, 2.0])]:
+        with pytest.raises(ValueError, match=name):
+            lie_opt.MinEffortProblem(two_link, [0, 0], [1, 1], 1.0, torque_limits=[1, 1],
+                                     free_time=True, **{name: value})
+    with pytest.raises(ValueError, match="f_ext: expected finite"):
+        lie_opt.MinEffortProblem(two_link, [0, 0], [1, 1], 1.0, f_ext=np.full((2, 6), np.nan))
 
 
 def test_closed_chain_cost_hessian_shares_terms_exactly(four_bar):

@@ -208,6 +208,37 @@ MUTATIONS: dict[str, Mutation] = {
         "np.repeat(line[None], int(num_starts), axis=0)",
         "np.tile(line, (int(num_starts), 1))",
         (T + "test_solvers.py::test_a_problem_without_free_parameters_is_its_trajectorys_cost",)),
+    "negative_tolerance_accepted": Mutation(  # a negative gtol or penalty weight passes
+        S + "checks.py",
+        "v < 0 or (positive and v == 0)",
+        "(positive and v == 0)",
+        (T + "test_solvers.py::test_solver_options_are_checked_naming_the_argument",
+         T + "test_problem.py::test_bad_problem_arguments_name_the_argument")),
+    "sample_times_clamped": Mutation(  # times outside [0, T] silently clamped again
+        S + "problem.py",
+        "        if bad.size:\n",
+        "        if False:\n",
+        (T + "test_solvers.py::test_members_and_sample_times_out_of_range_are_refused",)),
+    "member_index_clamped": Mutation(  # a member index past the batch clamps to the last
+        S + "solvers.py",
+        "        if not -B <= check_count(\"i\", i, -B) < B:",
+        "        if not -B <= check_count(\"i\", i, -B):",
+        (T + "test_solvers.py::test_members_and_sample_times_out_of_range_are_refused",)),
+    "init_dtype_kept": Mutation(  # a float32 guess reaches the float64 program
+        S + "solvers.py",
+        "theta0 = jnp.asarray(init, theta0.dtype)",
+        "theta0 = jnp.asarray(init)",
+        (T + "test_solvers.py::test_a_guess_of_another_dtype_is_taken_in_the_problems",)),
+    "summary_nan_kept": Mutation(  # NaN written into summary.json
+        S + "cli.py",
+        "    if isinstance(obj, float) and not math.isfinite(obj):\n        return None",
+        "    if isinstance(obj, float) and not math.isfinite(obj):\n        return obj",
+        (T + "test_cli.py::test_summary_is_strict_json_with_nan_as_null",)),
+    "join_order_not_inverted": Mutation(  # the permutation itself, not its inverse
+        S + "closed_dynamics.py",
+        "order = np.argsort(np.asarray(self.independent + self.dependent, dtype=int))",
+        "order = np.asarray(self.independent + self.dependent, dtype=int)",
+        (T + "test_closed_dynamics.py",)),
     "fast_compile_leaks": Mutation(  # --fast-compile stays on after the command
         S + "cli.py",
         '            os.environ.pop("LIE_OPT_FAST_COMPILE", None)',

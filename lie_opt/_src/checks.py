@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import operator
+from typing import TYPE_CHECKING, Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -12,7 +14,44 @@ from jax.typing import ArrayLike
 if TYPE_CHECKING:
     from .model import Model
 
-__all__ = ["check_state", "check_f_ext", "check_weight"]
+__all__ = ["check_state", "check_f_ext", "check_weight", "check_count", "check_nonnegative", "check_finite"]
+
+
+def check_count(name: str, value: Any, minimum: int = 1) -> int:
+    """``value`` as a Python int >= ``minimum``: ints and numpy ints; bools, fractions, strings
+    and traced values raise naming ``name`` (a count sets a program's structure, so it is static)."""
+    if isinstance(value, jax.core.Tracer):
+        raise ValueError(f"{name}: expected a static int (it shapes the compiled program), got a traced value")
+    try:
+        k = None if isinstance(value, (bool, np.bool_)) else operator.index(value)
+    except TypeError:
+        k = None
+    if k is None or k < minimum:
+        raise ValueError(f"{name}: expected an int >= {minimum}, got {value!r}")
+    return int(k)
+
+
+def check_nonnegative(name: str, value: Any, positive: bool = False) -> Any:
+    """``value`` unchanged if it is a finite real number >= 0 (> 0 with ``positive``); else a
+    ValueError naming ``name``. A traced value passes: inside jit it is data."""
+    if isinstance(value, jax.core.Tracer):
+        return value
+    try:
+        v = float(value) if np.ndim(value) == 0 and not np.iscomplexobj(value) else None
+    except (TypeError, ValueError):
+        v = None
+    if v is None or not np.isfinite(v) or v < 0 or (positive and v == 0):
+        bound = "> 0" if positive else ">= 0"
+        raise ValueError(f"{name}: expected a finite number {bound}, got {value!r}")
+    return value
+
+
+def check_finite(name: str, value: ArrayLike) -> ArrayLike:
+    """``value`` unchanged where every entry is finite (a traced value passes); else a
+    ValueError naming ``name``."""
+    if not isinstance(value, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(value))):
+        raise ValueError(f"{name}: expected finite numbers, got NaN or inf")
+    return value
 
 
 def check_state(model: "Model", **arrays: ArrayLike) -> tuple[Array, ...]:
@@ -35,7 +74,7 @@ def check_f_ext(model: "Model", f_ext: ArrayLike | None) -> Array | None:
     f_ext = jnp.asarray(f_ext)
     if f_ext.shape != (model.n, 6):
         raise ValueError(f"f_ext: expected shape ({model.n}, 6), got {f_ext.shape}")
-    return f_ext
+    return check_finite("f_ext", f_ext)
 
 
 

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -168,7 +169,10 @@ def _load_model(spec: str):
     if spec in robots.ROBOTS:
         return robots.load(spec)
     if os.path.isfile(spec):
-        return load_urdf(spec) if spec.lower().endswith(".urdf") else load_mjcf(spec)
+        try:
+            return load_urdf(spec) if spec.lower().endswith(".urdf") else load_mjcf(spec)
+        except ValueError as e:  # not a model file, or one MuJoCo cannot compile
+            raise SystemExit(f"lie-opt: MODEL {spec!r}: {e}") from None
     raise SystemExit(f"lie-opt: MODEL {spec!r} is neither a robot of the registry "
                      f"({', '.join(robots.robot_names())}) nor an MJCF/URDF file")
 
@@ -242,7 +246,10 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
 
     methods = METHODS if args.method == "all" else (args.method,)
     out = os.path.join("results", label) if args.out is None else os.fspath(args.out)
-    os.makedirs(out, exist_ok=True)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as e:  # e.g. a file of that name
+        raise SystemExit(f"lie-opt: --out {out!r}: cannot make that folder ({e.strerror})") from None
     T = float(problem.duration)
     print(f"{label}: {problem.dynamics.model!r}, {problem.num_coordinates} coordinates, "
           f"{problem.num_params} parameters, T = {T:g} s; output in {out}")
@@ -281,9 +288,20 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
         machine=machine_info(),
     )
     with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=2)
+        json.dump(_json_safe(summary), f, indent=2, allow_nan=False)  # strict JSON: NaN as null
     print(f"wrote {out}/summary.json and " + ", ".join(f"{m}.npz" for m in methods))
     return 0 if all(np.isfinite(row["cost"]) for row in rows.values()) else 1
+
+
+def _json_safe(obj):
+    """``obj`` with every non-finite float (a failed solve's NaN cost) replaced by None."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def _rendered(result, out: str) -> dict:

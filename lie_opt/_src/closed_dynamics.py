@@ -21,7 +21,7 @@ from jax.typing import ArrayLike
 from . import autodiff, closed_derivatives
 from .closure import closure_residual, constraint_jacobian, constraint_jacobian_derivative, jet_inv
 from .closure import jet_mul, residual_and_jacobian, select_rows
-from .checks import check_f_ext, check_weight
+from .checks import check_count, check_f_ext, check_finite, check_nonnegative, check_weight
 from .dynamics import inverse_dynamics
 from .interface import Dynamics, check_derivatives
 from .model import Model
@@ -174,7 +174,8 @@ class ClosedChainDynamics(Dynamics):
         if independent is None:
             indep = act
         else:
-            indep = tuple(model.joint_index(j) if isinstance(j, str) else int(j) for j in independent)
+            indep = tuple(model.joint_index(j) if isinstance(j, str) else check_count("independent", j, 0)
+                          for j in independent)
             if len(set(indep)) != len(indep) or any(not 0 <= j < n for j in indep):
                 raise ValueError(f"independent: expected distinct joints, got {independent}")
         if len(act) < len(indep):
@@ -185,6 +186,7 @@ class ClosedChainDynamics(Dynamics):
         ref = np.zeros(n) if reference is None else np.asarray(reference, dtype=np.float64)
         if ref.shape != (n,):
             raise ValueError(f"reference: expected shape ({n},), got {ref.shape}")
+        check_finite("reference", ref)
         tau_app = np.zeros(n)
         if isinstance(applied_torques, Mapping):
             for name, val in applied_torques.items():
@@ -193,6 +195,7 @@ class ClosedChainDynamics(Dynamics):
             tau_app = np.asarray(applied_torques, dtype=np.float64)
             if tau_app.shape != (n,):
                 raise ValueError(f"applied_torques: expected shape ({n},) or a dict, got {tau_app.shape}")
+        check_finite("applied_torques", tau_app)
         set_fields(
             self,
             model=model,
@@ -204,11 +207,11 @@ class ClosedChainDynamics(Dynamics):
             dependent=tuple(j for j in range(n) if j not in indep),
             actuated_joints=act,
             rows=select_rows(model, indep, ref),
-            max_iter=int(max_iter),
-            continuation_steps=int(continuation_steps),
-            newton_tol=float(newton_tol),
-            closure_tol=float(closure_tol),
-            singular_tol=float(singular_tol),
+            max_iter=check_count("max_iter", max_iter, 0),
+            continuation_steps=check_count("continuation_steps", continuation_steps, 0),
+            newton_tol=float(check_nonnegative("newton_tol", newton_tol)),
+            closure_tol=float(check_nonnegative("closure_tol", closure_tol, positive=True)),
+            singular_tol=float(check_nonnegative("singular_tol", singular_tol)),
         )
 
     # ------------------------------------------------------------------ static indices

@@ -79,7 +79,7 @@ def trajectory_figure(
     t = np.linspace(0.0, T, num)
     opt = r.problem.sample(r.params, t)
     theta0 = _comparison_params(r, initial)
-    ini = None if theta0 is None else r.problem.sample(theta0, t)
+    ini = None if theta0 is None else r.problem.sample(theta0, t, hold=True)
 
     qnames = r.problem.dynamics.coordinate_names
     tnames = r.problem.dynamics.torque_names
@@ -283,7 +283,7 @@ def _frames(result, num_frames, initial):
     theta0 = _comparison_params(result, initial)
     ini = None
     if theta0 is not None:
-        ini = stick_figure_points(model, result.problem.sample(theta0, t)["q_all"], skel)
+        ini = stick_figure_points(model, result.problem.sample(theta0, t, hold=True)["q_all"], skel)
     return t, opt, ini
 
 

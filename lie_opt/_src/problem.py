@@ -22,7 +22,7 @@ from jax.typing import ArrayLike
 
 from . import spline as _spline
 from .cache import stored_jit
-from .checks import check_weight
+from .checks import check_nonnegative, check_weight
 from .closed_dynamics import ClosedChainDynamics
 from .interface import Dynamics, check_derivatives
 from .model import Model
@@ -154,10 +154,10 @@ class MinEffortProblem:
             goal=_boundary("goal", goal, n),
             duration=_duration("duration", duration),
             weight=device_array(check_weight("weight", weight, m)),
-            time_weight=jnp.asarray(float(time_weight)),
+            time_weight=jnp.asarray(float(check_nonnegative("time_weight", time_weight))),
             torque_limits=device_array(torque_limits),
             joint_range=device_array(dynamics.coordinate_range) if joint_limits else device_array(rng),
-            limit_weight=jnp.asarray(float(limit_weight)),
+            limit_weight=jnp.asarray(float(check_nonnegative("limit_weight", limit_weight))),
             terms=tuple(terms),
             free_time=bool(free_time),
         )
@@ -335,14 +335,22 @@ class MinEffortProblem:
         return J, grad, 0.5 * (Hess + Hess.T)
 
     # ------------------------------------------------------------------ results
-    def sample(self, theta: ArrayLike, t: ArrayLike) -> dict[str, np.ndarray]:
-        """The motion of parameters theta (P,) on physical times t (M,), as numpy arrays: t;
-        q, qd, qdd (M, nc) of the spline coordinates; tau (M, m); q_all, qd_all, qdd_all (M, n)
-        of every joint; status (M,) per sample. One jitted evaluation (the grid is padded to a
-        multiple of 256 samples, so every grid reuses one compiled program); call outside jit."""
+    def sample(self, theta: ArrayLike, t: ArrayLike, hold: bool = False) -> dict[str, np.ndarray]:
+        """The motion of parameters theta (P,) on physical times t (M,) in [0, T], as numpy
+        arrays: t; q, qd, qdd (M, nc) of the spline coordinates; tau (M, m); q_all, qd_all,
+        qdd_all (M, n) of every joint; status (M,) per sample. ``hold``: times past T give the
+        end of the motion (to draw motions of different durations on one time axis); without
+        it they are an error. One jitted evaluation (the grid is padded to a multiple of 256
+        samples, so every grid reuses one compiled program); call outside jit."""
         theta = jnp.asarray(theta)
         t = np.asarray(t, dtype=float).reshape(-1)
-        s = np.clip(t / float(self.unpack(theta)[1]), 0.0, 1.0)
+        T = float(self.unpack(theta)[1])
+        # t in [0, T] up to rounding (t = T of another computation); beyond, an error, not a clamp
+        bad = t[~((t >= -1e-12 * T) & ((t <= T * (1 + 1e-12)) | (hold & (t < np.inf))))]
+        if bad.size:
+            raise ValueError(f"t: expected times in [0, T] = [0, {T:g}], got {bad[:3].tolist()}"
+                             + (f" and {bad.size - 3} more" if bad.size > 3 else ""))
+        s = np.clip(t / T, 0.0, 1.0)
         size = -(-max(len(s), 1) // 256) * 256
         s_pad = np.concatenate([s, np.full(size - len(s), s[-1] if len(s) else 0.0)])
         out = _sample_on(self, theta, jnp.asarray(_spline.basis_at(self.spline, s_pad)))

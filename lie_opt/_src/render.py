@@ -71,7 +71,7 @@ def render_frames(
     qs = [np.asarray(r.problem.sample(r.params, t)["q_all"], np.float64)]
     theta0 = _comparison_params(r, initial)
     if theta0 is not None:
-        qs.append(np.asarray(r.problem.sample(theta0, t)["q_all"], np.float64))
+        qs.append(np.asarray(r.problem.sample(theta0, t, hold=True)["q_all"], np.float64))
     datas = [mujoco.MjData(mj) for _ in qs]
     cam = _camera(mujoco, mj, datas, qs, float(mj.vis.global_.fovy))
     option = mujoco.MjvOption()

@@ -24,6 +24,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .cache import stored_jit
 from .interface import check_derivatives
+from .checks import check_count, check_nonnegative
 from .problem import HESSIANS, MinEffortProblem
 from .pytree import pytree_dataclass, replace
 from .status import Status
@@ -79,9 +80,12 @@ class Result:
             if i is not None:
                 raise ValueError("i: this result is not a batch")
             return self
+        B = self.cost.shape[0]
         if i is None:
-            raise ValueError(f"i: this result is a batch of {self.cost.shape[0]}; pass i to pick a member")
-        return jax.tree_util.tree_map(lambda a: a[i], self)
+            raise ValueError(f"i: this result is a batch of {B}; pass i to pick a member")
+        if not -B <= check_count("i", i, -B) < B:
+            raise ValueError(f"i: expected a member index in [-{B}, {B}), got {i!r}")
+        return jax.tree_util.tree_map(lambda a: a[int(i)], self)
 
     def duration(self, i: int | None = None) -> float:
         """The motion's duration T (member ``i`` of a batch)."""
@@ -539,14 +543,16 @@ def _check_slots(slots) -> int | None:
     return int(slots)
 
 
-def _check_args(method, derivatives, hessian, max_iter):
+def _check_args(method, derivatives, hessian, max_iter, gtol, atol, max_ls) -> tuple[int, int]:
+    """Every solve's options checked, each error naming its argument; (max_iter, max_ls) as ints."""
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     check_derivatives(derivatives)
     if hessian not in HESSIANS:
         raise ValueError(f"hessian: expected one of {HESSIANS}, got {hessian!r}")
-    if int(max_iter) < 1:
-        raise ValueError(f"max_iter: must be >= 1, got {max_iter}")
+    check_nonnegative("gtol", gtol)
+    check_nonnegative("atol", atol)
+    return check_count("max_iter", max_iter), check_count("max_linesearch_steps", max_ls)
 
 
 def solve(
@@ -599,12 +605,16 @@ def solve(
 
 def _solve_inputs(problem, method, derivatives, hessian, init, max_iter, gtol, atol, max_ls):
     """The checked arguments of the solve program: (positional, static keywords)."""
-    _check_args(method, derivatives, hessian, max_iter)
-    theta0 = problem.initial_guess() if init is None else jnp.asarray(init)
+    max_iter, max_ls = _check_args(method, derivatives, hessian, max_iter, gtol, atol, max_ls)
+    theta0 = problem.initial_guess()
+    if init is not None:
+        if not jnp.issubdtype(jnp.result_type(init), jnp.number) or jnp.iscomplexobj(init):
+            raise ValueError(f"init: expected real numbers, got dtype {jnp.result_type(init)}")
+        theta0 = jnp.asarray(init, theta0.dtype)  # the problem's dtype (an int or float32 guess too)
     if theta0.shape != (problem.num_params,):
         raise ValueError(f"init: expected shape ({problem.num_params},), got {theta0.shape}")
     return (problem, theta0, gtol, atol), dict(method=method, derivatives=derivatives, hessian=hessian,
-                                               max_iter=int(max_iter), max_ls=int(max_ls))
+                                               max_iter=max_iter, max_ls=max_ls)
 
 
 def _as_result(problem: MinEffortProblem, out: tuple) -> Result:
@@ -686,7 +696,7 @@ def solve_batch(
 
     matmul_precision: as in :func:`solve`.
     """
-    _check_args(method, derivatives, hessian, max_iter)
+    max_iter, max_ls = _check_args(method, derivatives, hessian, max_iter, gtol, atol, max_linesearch_steps)
     slots = _check_slots(slots)
     nc = problem.num_coordinates
     starts = _batch_boundary("starts", starts, None, nc)
@@ -697,8 +707,7 @@ def solve_batch(
     durations = jnp.asarray(durations, float)
     if durations.shape != (B,):
         raise ValueError(f"durations: expected shape ({B},), got {durations.shape}")
-    args = (method, derivatives, hessian, int(max_iter), gtol, atol, int(max_linesearch_steps),
-            slots)
+    args = (method, derivatives, hessian, max_iter, gtol, atol, max_ls, slots)
     if devices is None:
         with _precision(matmul_precision):
             *out, history = _batched_arrays(
@@ -725,10 +734,9 @@ def multistart_guesses(problem: MinEffortProblem, num_starts: int, seed: int = 0
     every free control point moved by a normal draw of standard deviation ``spread`` times the
     coordinate's range (its joint range where finite, else max(|goal - start|, 1)). The
     duration (free time) is not perturbed. Deterministic for a seed."""
-    if int(num_starts) < 1:
-        raise ValueError(f"num_starts: must be >= 1, got {num_starts}")
-    if not spread >= 0:
-        raise ValueError(f"spread: must be >= 0, got {spread}")
+    num_starts = check_count("num_starts", num_starts)
+    seed = check_count("seed", seed, 0)
+    check_nonnegative("spread", spread)
     line = np.asarray(problem.initial_guess())
     nc, kf = problem.num_coordinates, problem.spline.num_free
     rng_ = np.asarray(problem.dynamics.coordinate_range, dtype=float)
@@ -761,9 +769,9 @@ def solve_multistart(
     call (in parallel on a GPU) and return (best, members): the converged member of least cost
     as a single :class:`Result` (the least finite cost if none converged), and every member as a
     batched Result (leading axis num_starts; member 0 started from the straight line)."""
-    _check_args(method, derivatives, hessian, max_iter)
+    max_iter, max_ls = _check_args(method, derivatives, hessian, max_iter, gtol, atol, max_linesearch_steps)
     inits = jnp.asarray(multistart_guesses(problem, num_starts, seed, spread))
-    args = (method, derivatives, hessian, int(max_iter), gtol, atol, int(max_linesearch_steps))
+    args = (method, derivatives, hessian, max_iter, gtol, atol, max_ls)
     with _precision(matmul_precision):
         members = _from_inits(problem, inits, *args)
     cost = np.asarray(members.cost)
