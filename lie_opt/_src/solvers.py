@@ -573,7 +573,9 @@ def solve(
     """Minimize the problem's cost from ``init`` (P,) (default: the straight-line guess).
 
     Stops when |grad J| <= atol + gtol |J| (``Status.CONVERGED``), after ``max_iter`` iterations,
-    on a failed line search or a non-finite cost. Jittable (``throw`` and ``verbose`` are
+    on a failed line search or a non-finite cost. Where the optimal cost is zero (a start equal
+    to its goal at a pose gravity does not load: J ~ 1e-27, |grad J| at rounding level), only
+    ``atol`` > 0 can stop it. Jittable (``throw`` and ``verbose`` are
     ignored under a trace). ``verbose`` prints the iteration table (iteration 0 first) and the
     wall time once the solve returns; it compiles the same program as a silent solve.
 
