@@ -169,6 +169,19 @@ def test_bad_problem_arguments_name_the_argument(two_link):
                                      free_time=True, **{name: value})
     with pytest.raises(ValueError, match="f_ext: expected finite"):
         lie_opt.MinEffortProblem(two_link, [0, 0], [1, 1], 1.0, f_ext=np.full((2, 6), np.nan))
+    # values that are not numbers, and arguments of the wrong kind
+    args = dict(model=two_link, start=[0, 0], goal=[1, 1], duration=1.0)
+    for name, value, message in [
+        ("duration", None, "duration: expected real numbers"), ("duration", 1 + 1j, "duration"),
+        ("start", "ab", "start: expected real numbers"), ("start", [[1], [1, 2]], "start"),
+        ("goal", [1j, 0], "goal"), ("model", None, "model: expected a lie_opt.Model"),
+        ("terms", lambda *a: 0.0, "terms: expected a list or tuple"),
+        ("free_time", "no", "free_time: expected True or False"), ("joint_limits", 1, "joint_limits"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            lie_opt.MinEffortProblem(**{**args, name: value})
+    with pytest.raises(ValueError, match="duration: expected real numbers"):
+        lie_opt.MinEffortProblem(**args).with_boundary(duration="1")
 
 
 def test_closed_chain_cost_hessian_shares_terms_exactly(four_bar):

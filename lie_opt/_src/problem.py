@@ -41,12 +41,23 @@ def _split(x: Array, n: int) -> tuple[Array, Array, Array]:
     return x[:n], x[n : 2 * n], x[2 * n :]
 
 
+def _real_array(name: str, value, xp):
+    """``value`` as a float array of ``xp`` (numpy or jax.numpy); None, strings, complex and
+    ragged lists raise naming ``name``."""
+    try:
+        if value is None or isinstance(value, str) or np.iscomplexobj(value):
+            raise TypeError(repr(value))
+        return xp.asarray(value, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected real numbers, got {str(e)[:80]}") from None
+
+
 def _boundary(name: str, value: ArrayLike, n: int) -> Array:
     """(n,) -> (3, n) with zero qd, qdd; (3, n) as is; anything else raises naming ``name``.
     Concrete values must be finite (traced ones are checked by the solver's status)."""
     traced = isinstance(value, jax.core.Tracer)
     xp = jnp if traced else np  # concrete values: numpy, no op-by-op dispatch
-    a = xp.asarray(value, dtype=float)
+    a = _real_array(name, value, xp)
     if a.shape == (n,):
         a = xp.concatenate([a[None], xp.zeros((2, n), a.dtype)])
     if a.shape != (3, n):
@@ -58,7 +69,7 @@ def _boundary(name: str, value: ArrayLike, n: int) -> Array:
 
 def _duration(name: str, value: ArrayLike) -> Array:
     """A scalar duration; a concrete one must be positive and finite."""
-    T = jnp.asarray(value, dtype=float)
+    T = _real_array(name, value, jnp)
     if T.shape != ():
         raise ValueError(f"{name}: expected a scalar, got shape {T.shape}")
     if not isinstance(T, jax.core.Tracer) and not (np.isfinite(float(T)) and float(T) > 0):
@@ -125,6 +136,8 @@ class MinEffortProblem:
         **closed_kwargs,
     ):
         if dynamics is None:
+            if not isinstance(model, Model):
+                raise ValueError(f"model: expected a lie_opt.Model, got {type(model).__name__}")
             if model.is_closed:
                 dynamics = ClosedChainDynamics(model, f_ext=f_ext, **closed_kwargs)
             else:
@@ -137,6 +150,11 @@ class MinEffortProblem:
             if f_ext is not None or closed_kwargs:
                 raise ValueError("dynamics: give f_ext and closed-chain options to the dynamics itself")
         n, m = dynamics.num_coordinates, dynamics.num_torques
+        if callable(terms) or not isinstance(terms, (list, tuple)):
+            raise ValueError("terms: expected a list or tuple of callables f(t, q, qd, qdd, tau)")
+        for name, flag in (("free_time", free_time), ("joint_limits", joint_limits)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{name}: expected True or False, got {flag!r}")
         for i, f in enumerate(terms):
             if not callable(f):
                 raise ValueError(f"terms[{i}]: expected a callable f(t, q, qd, qdd, tau)")
