@@ -147,6 +147,8 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=None, help="solve_batch over this many pairs")
     args = ap.parse_args(argv)
     common.setup_jax("cpu", "float64")
+    if args.passes and (args.extra is not None or args.batch is not None):
+        ap.error("--passes compares XLA's defaults with lie_opt's options only (no --extra, --batch)")
     if args.passes:
         common.write_json(args.out, dict(machine=common.machine(), command=" ".join(sys.argv),
                                          repeats=args.repeats, rows=measure_passes(args.repeats)))

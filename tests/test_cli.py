@@ -147,13 +147,18 @@ def test_output_and_model_file_errors_are_one_line(tmp_path):
     assert str(e.value).startswith(f"lie-opt: MODEL '{junk}': ") and "MJCF" in str(e.value)
 
 
-def test_summary_is_strict_json_with_nan_as_null():
+def test_summary_is_strict_json_with_nan_as_null(tmp_path):
     """A failed solve's NaN cost is written as null: summary.json stays strict JSON."""
     summary = dict(cost=float("nan"), methods={"newton": dict(cost=float("inf"), iterations=3)},
                    costs=[1.5, float("-inf")], name="x")
-    text = json.dumps(cli._json_safe(summary), allow_nan=False)
-    assert json.loads(text) == dict(cost=None, methods={"newton": dict(cost=None, iterations=3)},
-                                    costs=[1.5, None], name="x")
+    path = tmp_path / "summary.json"
+    cli._write_json(str(path), summary)
+
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+
+    assert json.loads(path.read_text(), parse_constant=refuse) == dict(
+        cost=None, methods={"newton": dict(cost=None, iterations=3)}, costs=[1.5, None], name="x")
 
 
 def test_commands_trace_the_walks_of_larger_models_as_scans():

@@ -228,6 +228,7 @@ def test_solver_options_are_checked_naming_the_argument(lift):
     for kwargs, message in [
         (dict(gtol=-1.0), "gtol: expected a finite number >= 0"),
         (dict(gtol=np.nan), "gtol"), (dict(gtol="a"), "gtol"), (dict(gtol=[1e-8, 1e-8]), "gtol"),
+        (dict(gtol="1e-8"), "gtol"), (dict(gtol=True), "gtol"),
         (dict(atol=-1.0), "atol"), (dict(max_iter=7.5), "max_iter: expected an int >= 1"),
         (dict(max_iter=None), "max_iter"), (dict(max_iter=True), "max_iter"),
         (dict(max_linesearch_steps=0), "max_linesearch_steps: expected an int >= 1"),
@@ -241,8 +242,9 @@ def test_solver_options_are_checked_naming_the_argument(lift):
                             (dict(seed=1.5), "seed"), (dict(spread=np.inf), "spread: expected a finite")]:
         with pytest.raises(ValueError, match=message):
             lie_opt.solve_multistart(lift, **{"num_starts": 2, **kwargs})
-    with pytest.raises(ValueError, match="init: expected real numbers"):
-        lie_opt.solve(lift, init=np.zeros(lift.num_params, complex))
+    for init in (np.zeros(lift.num_params, complex), [[0.0], [0.0, 1.0]], "abcd"):
+        with pytest.raises(ValueError, match="init: expected real numbers"):
+            lie_opt.solve(lift, init=init)
     with pytest.raises(ValueError, match="max_iter: expected a static int"):
         jax.jit(lambda k: lie_opt.solve(lift, max_iter=k).cost)(20)
 
@@ -250,10 +252,10 @@ def test_solver_options_are_checked_naming_the_argument(lift):
 def test_a_guess_of_another_dtype_is_taken_in_the_problems(lift, newton_solution):
     """A float32 or integer initial guess solves as the problem's float64 guess would."""
     guess = np.asarray(lift.initial_guess())
-    for init in (guess.astype(np.float32), np.round(guess).astype(int)):
+    for init in (guess.astype(np.float32), np.round(guess).astype(int), guess.tolist()):
         r = lie_opt.solve(lift, init=init)
         assert r.params.dtype == newton_solution.params.dtype and r.converged
-        assert_close(r.cost, newton_solution.cost, "optimum_analytic_vs_autodiff", str(init.dtype))
+        assert_close(r.cost, newton_solution.cost, "optimum_analytic_vs_autodiff", type(init).__name__)
 
 
 def test_members_and_sample_times_out_of_range_are_refused(lift, newton_solution):
@@ -261,8 +263,8 @@ def test_members_and_sample_times_out_of_range_are_refused(lift, newton_solution
     not a clamped answer; T itself (and 0) are inside; ``hold`` holds the end past T."""
     batch = lie_opt.solve_batch(lift, np.zeros((2, 2)), np.ones((2, 2)), max_iter=3)
     assert float(batch.member(-1).cost) == float(batch.cost[1])
-    for i in (2, -3, 1.5):
-        with pytest.raises(ValueError, match="i: expected"):
+    for i in (2, -3, 1.5, True):
+        with pytest.raises(ValueError, match=r"i: expected a member index in \[-2, 2\)"):
             batch.member(i)
     T = newton_solution.duration()
     assert newton_solution.sample(t=[0.0, T])["q"].shape == (2, 2)
@@ -272,7 +274,7 @@ def test_members_and_sample_times_out_of_range_are_refused(lift, newton_solution
     held = lift.sample(newton_solution.params, [T, 2 * T], hold=True)["q"]
     np.testing.assert_array_equal(held[1], held[0])
     for t in ([-0.1], [np.nan]):
-        with pytest.raises(ValueError, match="t: expected"):
+        with pytest.raises(ValueError, match="t: expected finite times >= 0"):
             lift.sample(newton_solution.params, t, hold=True)
 
 

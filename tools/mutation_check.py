@@ -221,13 +221,13 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_solvers.py::test_members_and_sample_times_out_of_range_are_refused",)),
     "member_index_clamped": Mutation(  # a member index past the batch clamps to the last
         S + "solvers.py",
-        "        if not -B <= check_count(\"i\", i, -B) < B:",
-        "        if not -B <= check_count(\"i\", i, -B):",
+        "        if k is None or not -B <= k < B:",
+        "        if k is None or not -B <= k:",
         (T + "test_solvers.py::test_members_and_sample_times_out_of_range_are_refused",)),
     "init_dtype_kept": Mutation(  # a float32 guess reaches the float64 program
         S + "solvers.py",
-        "theta0 = jnp.asarray(init, theta0.dtype)",
-        "theta0 = jnp.asarray(init)",
+        "theta0 = jnp.asarray(a, theta0.dtype)",
+        "theta0 = jnp.asarray(a)",
         (T + "test_solvers.py::test_a_guess_of_another_dtype_is_taken_in_the_problems",)),
     "summary_nan_kept": Mutation(  # NaN written into summary.json
         S + "cli.py",

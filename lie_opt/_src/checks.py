@@ -36,10 +36,12 @@ def check_nonnegative(name: str, value: Any, positive: bool = False) -> Any:
     ValueError naming ``name``. A traced value passes: inside jit it is data."""
     if isinstance(value, jax.core.Tracer):
         return value
-    try:
-        v = float(value) if np.ndim(value) == 0 and not np.iscomplexobj(value) else None
+    try:  # real numbers only: no strings, bools, complex or arrays
+        a = None if isinstance(value, (str, bytes, bool, np.bool_)) else np.asarray(value)
     except (TypeError, ValueError):
-        v = None
+        a = None
+    real = a is not None and a.ndim == 0 and (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating))
+    v = float(a) if real else None
     if v is None or not np.isfinite(v) or v < 0 or (positive and v == 0):
         bound = "> 0" if positive else ">= 0"
         raise ValueError(f"{name}: expected a finite number {bound}, got {value!r}")

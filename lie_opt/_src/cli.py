@@ -287,10 +287,15 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
                    figures={k: os.path.basename(v) for k, v in figures.items()}),
         machine=machine_info(),
     )
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(_json_safe(summary), f, indent=2, allow_nan=False)  # strict JSON: NaN as null
+    _write_json(os.path.join(out, "summary.json"), summary)
     print(f"wrote {out}/summary.json and " + ", ".join(f"{m}.npz" for m in methods))
     return 0 if all(np.isfinite(row["cost"]) for row in rows.values()) else 1
+
+
+def _write_json(path: str, obj) -> None:
+    """``obj`` as strict JSON (non-finite floats as null) into ``path``."""
+    with open(path, "w") as f:
+        json.dump(_json_safe(obj), f, indent=2, allow_nan=False)
 
 
 def _json_safe(obj):

@@ -33,7 +33,8 @@ __all__ = ["ClosedChainDynamics", "permute"]
 
 def permute(x: Array, order: np.ndarray, axis: int = 0) -> Array:
     """x[order] along ``axis`` for a static index array, as slices of x's consecutive runs and one
-    concatenation (a gather or scatter with constant indices would cost a loop under vmap)."""
+    concatenation (so that no array is built by scattering into zeros, which costs a loop under
+    vmap on XLA's CPU backend)."""
     runs: list[list[int]] = []
     for k in np.asarray(order, dtype=int).tolist():
         if runs and runs[-1][1] == k:

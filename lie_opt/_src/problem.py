@@ -150,8 +150,8 @@ class MinEffortProblem:
             if f_ext is not None or closed_kwargs:
                 raise ValueError("dynamics: give f_ext and closed-chain options to the dynamics itself")
         n, m = dynamics.num_coordinates, dynamics.num_torques
-        if callable(terms) or not isinstance(terms, (list, tuple)):
-            raise ValueError("terms: expected a list or tuple of callables f(t, q, qd, qdd, tau)")
+        if callable(terms) or isinstance(terms, str) or not isinstance(terms, Sequence):
+            raise ValueError("terms: expected a sequence of callables f(t, q, qd, qdd, tau)")
         for name, flag in (("free_time", free_time), ("joint_limits", joint_limits)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ValueError(f"{name}: expected True or False, got {flag!r}")
@@ -330,9 +330,9 @@ class MinEffortProblem:
                 return val, g_u, None
             Hz = jax.hessian(L)(z)
             # Map z = (x, tau(x), T) -> u = (x, T): dz/du = [[I, 0], [D, 0], [0, 1]].
-            z1, z3n = jnp.zeros((1, 1), x.dtype), jnp.zeros((1, 3 * n), x.dtype)
-            E = jnp.block([[jnp.eye(3 * n, dtype=x.dtype), z1.repeat(3 * n, 0)],
-                           [D, z1.repeat(m, 0)], [z3n, z1 + 1.0]])
+            zeros = lambda r, c: jnp.zeros((r, c), x.dtype)
+            E = jnp.block([[jnp.eye(3 * n, dtype=x.dtype), zeros(3 * n, 1)], [D, zeros(m, 1)],
+                           [zeros(1, 3 * n), jnp.ones((1, 1), x.dtype)]])
             H_u = E.T @ Hz @ E
             if hessian == "exact":
                 H_u = H_u + jnp.pad(H2, [(0, 1), (0, 1)])
@@ -364,9 +364,11 @@ class MinEffortProblem:
         t = np.asarray(t, dtype=float).reshape(-1)
         T = float(self.unpack(theta)[1])
         # t in [0, T] up to rounding (t = T of another computation); beyond, an error, not a clamp
+        hold = bool(hold)
         bad = t[~((t >= -1e-12 * T) & ((t <= T * (1 + 1e-12)) | (hold & (t < np.inf))))]
         if bad.size:
-            raise ValueError(f"t: expected times in [0, T] = [0, {T:g}], got {bad[:3].tolist()}"
+            where = "finite times >= 0" if hold else f"times in [0, T] = [0, {T:g}]"
+            raise ValueError(f"t: expected {where}, got {bad[:3].tolist()}"
                              + (f" and {bad.size - 3} more" if bad.size > 3 else ""))
         s = np.clip(t / T, 0.0, 1.0)
         size = -(-max(len(s), 1) // 256) * 256

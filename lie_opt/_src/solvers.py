@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import inspect
+import operator
 import time
 from typing import Any, Callable, NamedTuple
 
@@ -83,9 +84,13 @@ class Result:
         B = self.cost.shape[0]
         if i is None:
             raise ValueError(f"i: this result is a batch of {B}; pass i to pick a member")
-        if not -B <= check_count("i", i, -B) < B:
+        try:
+            k = None if isinstance(i, (bool, np.bool_)) else operator.index(i)
+        except TypeError:
+            k = None
+        if k is None or not -B <= k < B:
             raise ValueError(f"i: expected a member index in [-{B}, {B}), got {i!r}")
-        return jax.tree_util.tree_map(lambda a: a[int(i)], self)
+        return jax.tree_util.tree_map(lambda a: a[k], self)
 
     def duration(self, i: int | None = None) -> float:
         """The motion's duration T (member ``i`` of a batch)."""
@@ -573,8 +578,7 @@ def solve(
     """Minimize the problem's cost from ``init`` (P,) (default: the straight-line guess).
 
     Stops when |grad J| <= atol + gtol |J| (``Status.CONVERGED``), after ``max_iter`` iterations,
-    on a failed line search or a non-finite cost. Where the optimal cost is zero (a start equal
-    to its goal at a pose gravity does not load: J ~ 1e-27, |grad J| at rounding level), only
+    on a failed line search or a non-finite cost; where the optimal cost is zero, only
     ``atol`` > 0 can stop it. Jittable (``throw`` and ``verbose`` are
     ignored under a trace). ``verbose`` prints the iteration table (iteration 0 first) and the
     wall time once the solve returns; it compiles the same program as a silent solve.
@@ -610,9 +614,13 @@ def _solve_inputs(problem, method, derivatives, hessian, init, max_iter, gtol, a
     max_iter, max_ls = _check_args(method, derivatives, hessian, max_iter, gtol, atol, max_ls)
     theta0 = problem.initial_guess()
     if init is not None:
-        if not jnp.issubdtype(jnp.result_type(init), jnp.number) or jnp.iscomplexobj(init):
-            raise ValueError(f"init: expected real numbers, got dtype {jnp.result_type(init)}")
-        theta0 = jnp.asarray(init, theta0.dtype)  # the problem's dtype (an int or float32 guess too)
+        try:
+            a = init if isinstance(init, jax.core.Tracer) else np.asarray(init)  # lists too
+        except ValueError:  # ragged
+            a = np.asarray(None)
+        if not (jnp.issubdtype(a.dtype, jnp.integer) or jnp.issubdtype(a.dtype, jnp.floating)):
+            raise ValueError(f"init: expected real numbers, got {init!r:.80}")
+        theta0 = jnp.asarray(a, theta0.dtype)  # the problem's dtype (an int or float32 guess too)
     if theta0.shape != (problem.num_params,):
         raise ValueError(f"init: expected shape ({problem.num_params},), got {theta0.shape}")
     return (problem, theta0, gtol, atol), dict(method=method, derivatives=derivatives, hessian=hessian,
@@ -714,8 +722,7 @@ def solve_batch(
         with _precision(matmul_precision):
             *out, history = _batched_arrays(
                 problem, starts, goals, durations, gtol, atol, method=method,
-                derivatives=derivatives, hessian=hessian, max_iter=int(max_iter),
-                max_ls=int(max_linesearch_steps), slots=slots)
+                derivatives=derivatives, hessian=hessian, max_iter=max_iter, max_ls=max_ls, slots=slots)
         return _with_problem(Result(*out, History(*history), None), problem, starts, goals, durations)
 
     mesh = _mesh(devices)
