@@ -175,7 +175,7 @@ def test_bad_problem_arguments_name_the_argument(two_link):
         ("duration", None, "duration: expected real numbers"), ("duration", 1 + 1j, "duration"),
         ("start", "ab", "start: expected real numbers"), ("start", [[1], [1, 2]], "start"),
         ("goal", [1j, 0], "goal"), ("model", None, "model: expected a lie_opt.Model"),
-        ("terms", lambda *a: 0.0, "terms: expected a list or tuple"),
+        ("terms", lambda *a: 0.0, "terms: expected a sequence of callables"),
         ("free_time", "no", "free_time: expected True or False"), ("joint_limits", 1, "joint_limits"),
     ]:
         with pytest.raises(ValueError, match=message):
