@@ -134,8 +134,8 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_problem.py",)),
     "sample_ignores_free_time": Mutation(
         S + "problem.py",
-        "s = np.clip(t / float(self.unpack(theta)[1]), 0.0, 1.0)",
-        "s = np.clip(t / float(self.duration), 0.0, 1.0)",
+        "T = float(self.unpack(theta)[1])",
+        "T = float(self.duration)",
         (T + "test_problem.py",)),
     # --- closed chains
     "redundant_weight_not_inverted": Mutation(  # W stored where W^-1 belongs
