@@ -14,7 +14,17 @@ from jax.typing import ArrayLike
 if TYPE_CHECKING:
     from .model import Model
 
-__all__ = ["check_state", "check_f_ext", "check_weight", "check_count", "check_nonnegative", "check_finite"]
+__all__ = ["check_state", "check_f_ext", "check_weight", "check_count", "check_nonnegative", "check_finite",
+           "as_int"]
+
+
+def as_int(value: Any) -> int | None:
+    """``value`` as a Python int if it is an integer (Python, numpy or a concrete jax scalar),
+    else None (bools, fractions, strings, None)."""
+    try:
+        return None if isinstance(value, (bool, np.bool_)) else int(operator.index(value))
+    except TypeError:
+        return None
 
 
 def check_count(name: str, value: Any, minimum: int = 1) -> int:
@@ -22,13 +32,10 @@ def check_count(name: str, value: Any, minimum: int = 1) -> int:
     and traced values raise naming ``name`` (a count sets a program's structure, so it is static)."""
     if isinstance(value, jax.core.Tracer):
         raise ValueError(f"{name}: expected a static int (it shapes the compiled program), got a traced value")
-    try:
-        k = None if isinstance(value, (bool, np.bool_)) else operator.index(value)
-    except TypeError:
-        k = None
+    k = as_int(value)
     if k is None or k < minimum:
         raise ValueError(f"{name}: expected an int >= {minimum}, got {value!r}")
-    return int(k)
+    return k
 
 
 def check_nonnegative(name: str, value: Any, positive: bool = False) -> Any:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import inspect
-import operator
 import time
 from typing import Any, Callable, NamedTuple
 
@@ -25,7 +24,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .cache import stored_jit
 from .interface import check_derivatives
-from .checks import check_count, check_nonnegative
+from .checks import as_int, check_count, check_nonnegative
 from .problem import HESSIANS, MinEffortProblem
 from .pytree import pytree_dataclass, replace
 from .status import Status
@@ -84,10 +83,7 @@ class Result:
         B = self.cost.shape[0]
         if i is None:
             raise ValueError(f"i: this result is a batch of {B}; pass i to pick a member")
-        try:
-            k = None if isinstance(i, (bool, np.bool_)) else operator.index(i)
-        except TypeError:
-            k = None
+        k = as_int(i)
         if k is None or not -B <= k < B:
             raise ValueError(f"i: expected a member index in [-{B}, {B}), got {i!r}")
         return jax.tree_util.tree_map(lambda a: a[k], self)
