@@ -10,6 +10,7 @@ from lie_opt._src.lie import ad_dual as ad_dual
 from lie_opt._src.lie import ad_dual_apply as ad_dual_apply
 from lie_opt._src.lie import ad_dual_product as ad_dual_product
 from lie_opt._src.lie import bracket as bracket
+from lie_opt._src.lie import cross as cross
 from lie_opt._src.lie import exp as exp
 from lie_opt._src.lie import exp_so3 as exp_so3
 from lie_opt._src.lie import hat as hat

@@ -119,6 +119,23 @@ def test_redundant_virtual_work_and_minimum_norm(four_bar):
     assert np.max(np.abs(tau - _weighted_min_norm(np.eye(3), SA, b))) > 1e-3, "W must matter"
 
 
+def test_torques_and_state_share_one_dependent_solve(arm, four_bar):
+    """``torques_and_state`` (the samples of a motion) equals ``torques`` and ``full_state`` at
+    random states of the closed-chain arm; where the rocker-driven four-bar cannot close, its
+    torques are NaN and its status is full_state's."""
+    dyn = closed.ClosedChainDynamics(arm)
+    qa, qda, qdda = _states(np.random.default_rng(5), dyn, 3)
+    tau, state = jax.jit(jax.vmap(dyn.torques_and_state))(qa, qda, qdda)
+    assert_close(tau, jax.jit(jax.vmap(dyn.torques))(qa, qda, qdda), "lie_identity", "torques")
+    for got, want in zip(state, jax.jit(jax.vmap(dyn.full_state))(qa, qda, qdda)):
+        assert_close(got, want, "lie_identity", "full state")
+    rocker = closed.ClosedChainDynamics(four_bar.replace(actuated=(2,)))
+    z = jnp.zeros(1)
+    tau, state = jax.jit(rocker.torques_and_state)(jnp.array([1.25]), z, z)
+    assert np.all(np.isnan(np.asarray(tau)))
+    assert int(state[3]) == int(jax.jit(rocker.full_state)(jnp.array([1.25]), z, z)[3]) != 0
+
+
 @jax.jit
 def _rower_parts(dyn, qa, qda, qdda):
     """Per state: every joint's (q, qd, qdd), the spanning tree's torques, the full constraint

@@ -73,6 +73,16 @@ def test_hat_is_the_cross_product_and_vee_inverts_it():
         assert_close(lie.twist_vee(lie.twist_hat(V)), V, "lie_identity", "twist_vee(twist_hat)")
 
 
+def test_cross_is_the_cross_product_along_any_axis():
+    """lie.cross against numpy's, along the last axis and along another one with broadcasting."""
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+    assert_close(lie.cross(a, b), np.cross(a, b), "lie_identity", "cross, last axis")
+    A, B = rng.normal(size=(2, 3, 1)), rng.normal(size=(2, 3, 5))
+    got = jax.jit(_lie.cross, static_argnames="axis")(A, B, axis=1)
+    assert_close(got, np.cross(A, B, axis=1), "lie_identity", "cross along axis 1, broadcast")
+
+
 def test_vee_reads_the_skew_part():
     rng = np.random.default_rng(1)
     w, S = rng.normal(size=3), rng.normal(size=(3, 3))

@@ -326,16 +326,23 @@ class ClosedChainDynamics(Dynamics):
         """tau_red - tau_applied (n,): the spanning tree's torques less the applied ones."""
         return inverse_dynamics(self.model, q, qd, qdd, self.f_ext) - self.applied
 
-    def guard(self, q: Array, Jp: Array, *arrays: Array) -> tuple[Array, ...]:
-        """NaN where the closure failed, so a cost evaluated there is not finite and a line
-        search backs off instead of accepting a point off the constraint manifold."""
-        ok = self.sample_status(q, Jp) == Status.CONVERGED
+    def guard(self, q: Array, Jp: Array, *arrays: Array, status: Array | None = None) -> tuple[Array, ...]:
+        """NaN where the closure failed (``status``, default this sample's), so a cost evaluated
+        there is not finite and a line search backs off instead of accepting a point off the
+        constraint manifold."""
+        ok = (self.sample_status(q, Jp) if status is None else status) == Status.CONVERGED
         return tuple(jnp.where(ok, a, jnp.nan) for a in arrays)
 
     def torques(self, qa, qd_a, qdd_a):
+        return self.torques_and_state(qa, qd_a, qdd_a)[0]
+
+    def torques_and_state(self, qa, qd_a, qdd_a):
+        """The torques and the full state from one dependent solve."""
         q, qd, qdd, _, Jp, S = self.kinematics(qa, qd_a, qdd_a)
+        status = self.sample_status(q, Jp)
         P, _, _ = self.projection(S)
-        return self.guard(q, Jp, P @ self.reduced_torques(q, qd, qdd))[0]
+        tau = self.guard(q, Jp, P @ self.reduced_torques(q, qd, qdd), status=status)[0]
+        return tau, (q, qd, qdd, status)
 
     def effort(self, qa: Array, qd_a: Array, qdd_a: Array) -> Array:
         """b^T (S_A^T W^-1 S_A)^-1 b = tau_A^T W tau_A, the minimum weighted effort (eq. [46])."""

@@ -81,7 +81,7 @@ def _ad_dual_pairs(x: Array, w: Array) -> Array:
     xw, xv = x[:, :3, :, None], x[:, 3:, :, None]
     m, f = w[:, :3, None, :], w[:, 3:, None, :]
     return jnp.concatenate(
-        [jnp.cross(m, xw, axis=1) + jnp.cross(f, xv, axis=1), jnp.cross(f, xw, axis=1)], 1
+        [lie.cross(m, xw, axis=1) + lie.cross(f, xv, axis=1), lie.cross(f, xw, axis=1)], 1
     )
 
 

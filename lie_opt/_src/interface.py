@@ -94,6 +94,13 @@ class Dynamics(abc.ABC):
         tau, D = self.torques_and_jacobian(q, qd, qdd, derivatives)
         return tau, D, self.contracted_hessian(q, qd, qdd, torque_weights(tau, D), derivatives)
 
+    def torques_and_state(
+        self, q: Array, qd: Array, qdd: Array
+    ) -> tuple[Array, tuple[Array, Array, Array, Array]]:
+        """(:meth:`torques`, :meth:`full_state`) of one sample in one call, so that an
+        implementation can share their work (a closed chain solves its dependent joints once)."""
+        return self.torques(q, qd, qdd), self.full_state(q, qd, qdd)
+
     @abc.abstractmethod
     def full_state(self, q: Array, qd: Array, qdd: Array) -> tuple[Array, Array, Array, Array]:
         """Every joint's (q, qd, qdd), each (n,), and this sample's :class:`Status` (int32;

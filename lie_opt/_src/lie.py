@@ -8,11 +8,14 @@ instance and batched with ``jax.vmap``.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from jax import lax
 from jax import Array
 from jax.typing import ArrayLike
 
 __all__ = [
+    "cross",
     "hat",
     "vee",
     "twist_hat",
@@ -38,6 +41,20 @@ __all__ = [
 
 # Below this angle the closed forms lose digits; Taylor series take over (docs/spatial_algebra.md §2).
 _SMALL = 1e-3
+
+
+def _component(x: Array, i: int, axis: int) -> Array:
+    """x[..., i, ...] along ``axis`` (that axis dropped)."""
+    return lax.index_in_dim(x, i, axis % x.ndim, keepdims=False)
+
+
+def cross(a: ArrayLike, b: ArrayLike, axis: int = -1) -> Array:
+    """a x b along ``axis`` (length 3) of arrays of one rank that broadcast, from the scalar
+    components (as ``jnp.cross`` computes it, which XLA's CPU backend fuses best)."""
+    a, b = jnp.asarray(a), jnp.asarray(b)
+    a0, a1, a2 = (_component(a, i, axis) for i in range(3))
+    b0, b1, b2 = (_component(b, i, axis) for i in range(3))
+    return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis)
 
 
 def hat(w: ArrayLike) -> Array:
@@ -103,9 +120,7 @@ def exp_so3(w: ArrayLike) -> Array:
     """Rodrigues' formula: (..., 3) -> (..., 3, 3) rotation exp([w])."""
     w = jnp.asarray(w)
     A, B, _ = _exp_coefficients(w)
-    W = hat(w)
-    eye = jnp.eye(3, dtype=W.dtype)
-    return eye + A[..., None, None] * W + B[..., None, None] * (W @ W)
+    return jnp.eye(3, dtype=w.dtype) + A[..., None, None] * hat(w) + B[..., None, None] * _hat2(w)
 
 
 def exp(V: ArrayLike) -> Array:
@@ -113,13 +128,20 @@ def exp(V: ArrayLike) -> Array:
     V = jnp.asarray(V)
     w, v = V[..., :3], V[..., 3:]
     A, B, C = _exp_coefficients(w)
-    W = hat(w)
-    WW = W @ W
-    eye = jnp.eye(3, dtype=W.dtype)
-    R = eye + A[..., None, None] * W + B[..., None, None] * WW
-    Jl = eye + B[..., None, None] * W + C[..., None, None] * WW
-    p = (Jl @ v[..., None])[..., 0]
+    R = jnp.eye(3, dtype=w.dtype) + A[..., None, None] * hat(w) + B[..., None, None] * _hat2(w)
+    p = v + B[..., None] * cross(w, v) + C[..., None] * _hat2_apply(w, v)  # J_l(w) v
     return _compose(R, p)
+
+
+def _hat2(w: Array) -> Array:
+    """[w]^2 = w w^T - |w|^2 1 (..., 3, 3), elementwise (no matrix product)."""
+    t2 = jnp.sum(w * w, -1)
+    return w[..., :, None] * w[..., None, :] - t2[..., None, None] * jnp.eye(3, dtype=w.dtype)
+
+
+def _hat2_apply(w: Array, v: Array) -> Array:
+    """[w]^2 v = w (w . v) - |w|^2 v, (..., 3)."""
+    return w * jnp.sum(w * v, -1, keepdims=True) - jnp.sum(w * w, -1, keepdims=True) * v
 
 
 def _compose(R: Array, p: Array) -> Array:
@@ -178,10 +200,7 @@ def log(T: ArrayLike) -> Array:
     half = 0.5 * t
     cot_half = jnp.cos(half) / jnp.where(small, 1.0, jnp.sin(half))
     D = jnp.where(small, 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0, (1.0 - half * cot_half) / (t * t))
-    W = hat(w)
-    eye = jnp.eye(3, dtype=W.dtype)
-    Jinv = eye - 0.5 * W + D[..., None, None] * (W @ W)
-    v = (Jinv @ p[..., None])[..., 0]
+    v = p - 0.5 * cross(w, p) + D[..., None] * _hat2_apply(w, p)  # J_l(w)^-1 p
     return jnp.concatenate([w, v], -1)
 
 
@@ -199,7 +218,7 @@ def Ad(T: ArrayLike) -> Array:
     R, p = T[..., :3, :3], T[..., :3, 3]
     z = jnp.zeros_like(R)
     return jnp.concatenate(
-        [jnp.concatenate([R, z], -1), jnp.concatenate([hat(p) @ R, R], -1)], -2
+        [jnp.concatenate([R, z], -1), jnp.concatenate([_cross_columns(p, R), R], -1)], -2
     )
 
 
@@ -210,7 +229,8 @@ def Ad_inv(T: ArrayLike) -> Array:
     p = T[..., :3, 3]
     z = jnp.zeros_like(Rt)
     return jnp.concatenate(
-        [jnp.concatenate([Rt, z], -1), jnp.concatenate([-Rt @ hat(p), Rt], -1)], -2
+        # -R^T [p]: row i is p x (row i of R^T)
+        [jnp.concatenate([Rt, z], -1), jnp.concatenate([cross(p[..., None, :], Rt), Rt], -1)], -2
     )
 
 
@@ -220,7 +240,7 @@ def Ad_apply(T: ArrayLike, V: ArrayLike) -> Array:
     T, V = jnp.asarray(T), jnp.asarray(V)
     R, p = T[..., :3, :3], T[..., :3, 3]
     w = jnp.einsum("...ij,...j->...i", R, V[..., :3])
-    return jnp.concatenate([w, jnp.cross(p, w) + jnp.einsum("...ij,...j->...i", R, V[..., 3:])], -1)
+    return jnp.concatenate([w, cross(p, w) + jnp.einsum("...ij,...j->...i", R, V[..., 3:])], -1)
 
 
 def Ad_dual_inv_apply(T: ArrayLike, F: ArrayLike) -> Array:
@@ -229,7 +249,7 @@ def Ad_dual_inv_apply(T: ArrayLike, F: ArrayLike) -> Array:
     T, F = jnp.asarray(T), jnp.asarray(F)
     R, p = T[..., :3, :3], T[..., :3, 3]
     f = jnp.einsum("...ij,...j->...i", R, F[..., 3:])
-    return jnp.concatenate([jnp.einsum("...ij,...j->...i", R, F[..., :3]) + jnp.cross(p, f), f], -1)
+    return jnp.concatenate([jnp.einsum("...ij,...j->...i", R, F[..., :3]) + cross(p, f), f], -1)
 
 
 def transform_inertia(T: ArrayLike, G: ArrayLike) -> Array:
@@ -263,9 +283,7 @@ def ad(V: ArrayLike) -> Array:
 
 def _cross_columns(w: Array, M: Array) -> Array:
     """w x M[:, j] for every column j: (..., 3), (..., 3, k) -> (..., 3, k)."""
-    w0, w1, w2 = (w[..., i, None] for i in range(3))
-    m0, m1, m2 = (M[..., i, :] for i in range(3))
-    return jnp.stack([w1 * m2 - w2 * m1, w2 * m0 - w0 * m2, w0 * m1 - w1 * m0], -2)
+    return cross(w[..., None], M, axis=-2)
 
 
 def ad_dual_product(V: ArrayLike, M: ArrayLike) -> Array:
@@ -287,7 +305,7 @@ def bracket(V: ArrayLike, W: ArrayLike) -> Array:
     forming the 6 x 6 ad matrix; broadcasts leading axes."""
     V, W = jnp.asarray(V), jnp.asarray(W)
     w, v, w2, v2 = V[..., :3], V[..., 3:], W[..., :3], W[..., 3:]
-    return jnp.concatenate([jnp.cross(w, w2), jnp.cross(w, v2) + jnp.cross(v, w2)], -1)
+    return jnp.concatenate([cross(w, w2), cross(w, v2) + cross(v, w2)], -1)
 
 
 def ad_dual(V: ArrayLike) -> Array:
@@ -306,3 +324,12 @@ def spatial_inertia(mass: ArrayLike, com: ArrayLike, inertia_com: ArrayLike) -> 
     return jnp.concatenate(
         [jnp.concatenate([Ic - m * (r @ r), m * r], -1), jnp.concatenate([-m * r, m * eye], -1)], -2
     )
+
+
+# Every primitive is its own jitted function: a program that applies one to arrays of one shape
+# many times (every link, every derivative pass) traces it once and holds it once in its
+# StableHLO, as a called function, instead of a fresh copy per use; XLA inlines the calls, so the
+# compiled code is the same.
+for _name in __all__:
+    globals()[_name] = jax.jit(globals()[_name], static_argnames=("axis",) if _name == "cross" else ())
+del _name

@@ -382,7 +382,6 @@ class MinEffortProblem:
 @stored_jit()
 def _sample_on(problem: MinEffortProblem, theta: Array, basis: Array) -> dict[str, Array]:
     q, qd, qdd = problem.trajectory(theta, basis)
-    tau = jax.vmap(problem.dynamics.torques)(q, qd, qdd)
-    q_all, qd_all, qdd_all, status = jax.vmap(problem.dynamics.full_state)(q, qd, qdd)
+    tau, (q_all, qd_all, qdd_all, status) = jax.vmap(problem.dynamics.torques_and_state)(q, qd, qdd)
     return dict(q=q, qd=qd, qdd=qdd, tau=tau, q_all=q_all, qd_all=qd_all, qdd_all=qdd_all,
                 status=status)
