@@ -40,6 +40,7 @@ def _loop_frame(T: Array, link: int, offset: Array) -> Array:
     return offset if link < 0 else T[link] @ offset
 
 
+@jax.jit
 def closure_residual(model: Model, q: ArrayLike) -> Array:
     """All loops' residuals stacked (before row selection): 6 rows (w, v) per weld, 3 per connect.
 
@@ -81,6 +82,7 @@ def loop_frames(model: Model, q: Array) -> tuple[Array, list[LoopFrame]]:
     return Js, [_loop_frame_terms(model, T, Js, loop) for loop in model.loops]
 
 
+@jax.jit
 def residual_and_jacobian(model: Model, q: Array) -> tuple[Array, Array]:
     """(closure_residual, constraint_jacobian) from one forward-kinematics pass."""
     T, Js = space_frames(model, q)
@@ -89,6 +91,7 @@ def residual_and_jacobian(model: Model, q: Array) -> tuple[Array, Array]:
     return jnp.concatenate(h), jnp.concatenate(J)
 
 
+@jax.jit
 def constraint_jacobian(model: Model, q: ArrayLike) -> Array:
     """J(q) (rows, n), all rows of all loops: J = Ad_{T_wA^-1} (J^s_B - J^s_A) per loop ([26]-[28])."""
     _, loops = loop_frames(model, jnp.asarray(q))
@@ -122,6 +125,7 @@ def jet_inv(A: list) -> list:
     return X
 
 
+@jax.jit
 def constraint_jacobian_jet(model: Model, q: ArrayLike, directions: ArrayLike) -> Array:
     """All mixed directional derivatives of J along subsets of ``directions`` (m, n):
     (2^m, rows, n), entry S (a bitmask over the directions) = D^|S| J [u_i, i in S]; entry 0 = J.

@@ -37,6 +37,7 @@ class ForwardPass(NamedTuple):
     A: Array  # (n, 6) body acceleration of link i (gravity included as a base acceleration)
 
 
+@jax.jit
 def joint_transforms(model: Model, q: Array) -> Array:
     """T_parent_i(q_i) = M_i exp([S_i] q_i) for every link, (n, 4, 4) (eq. [21])."""
     return model.home @ lie.exp(model.screws * q[:, None])
@@ -137,6 +138,7 @@ def forward_dynamics(
     return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(mass_matrix(model, q)), tau - c)
 
 
+@jax.jit
 def link_poses(model: Model, q: ArrayLike) -> Array:
     """World poses T_world_i of every link, (n, 4, 4)."""
     (q,) = check_state(model, q=q)
@@ -154,6 +156,7 @@ def ancestor_mask(model: Model) -> np.ndarray:
     return anc
 
 
+@jax.jit
 def space_frames(model: Model, q: ArrayLike) -> tuple[Array, Array]:
     """World poses T_i (n, 4, 4) and the joint screws in world coordinates S^s_i = Ad_{T_i} S_i
     (n, 6): the columns of the space Jacobian (eq. [21]; exp(S q) commutes with S)."""
