@@ -119,14 +119,39 @@ def test_redundant_virtual_work_and_minimum_norm(four_bar):
     assert np.max(np.abs(tau - _weighted_min_norm(np.eye(3), SA, b))) > 1e-3, "W must matter"
 
 
+def _dependent_solves(fn, *args) -> int:
+    """How many dependent-joint solves (the implicit function's custom_jvp) fn's program holds."""
+    def count(jaxpr):
+        k = 0
+        for e in jaxpr.eqns:
+            k += e.primitive.name == "custom_jvp_call"
+            for v in e.params.values():
+                for j in v if isinstance(v, (list, tuple)) else [v]:
+                    if isinstance(j, jax.extend.core.ClosedJaxpr):
+                        k += count(j.jaxpr)
+                    elif isinstance(j, jax.extend.core.Jaxpr):
+                        k += count(j)
+        return k
+    return count(jax.make_jaxpr(fn)(*args).jaxpr)
+
+
 def test_torques_and_state_share_one_dependent_solve(arm, four_bar):
-    """``torques_and_state`` (the samples of a motion) equals ``torques`` and ``full_state`` at
-    random states of the closed-chain arm; where the rocker-driven four-bar cannot close, its
-    torques are NaN and its status is full_state's."""
+    """``torques_and_state`` (the samples of a motion) holds one dependent solve, not the two of
+    ``torques`` and ``full_state`` called apart, and equals them at random states of the
+    closed-chain arm: the torques P (tau_red - tau_applied) formed from ``kinematics`` here, the
+    state ``full_state``'s. Where the rocker-driven four-bar cannot close, its torques are NaN and
+    its status is full_state's."""
     dyn = closed.ClosedChainDynamics(arm)
     qa, qda, qdda = _states(np.random.default_rng(5), dyn, 3)
+    assert _dependent_solves(dyn.torques_and_state, qa[0], qda[0], qdda[0]) == 1
+    assert _dependent_solves(lambda *x: (dyn.torques(*x), dyn.full_state(*x)), qa[0], qda[0], qdda[0]) == 2
+
+    def formed_here(qa, qda, qdda):
+        q, qd, qdd, _, _, S = dyn.kinematics(qa, qda, qdda)
+        return dyn.projection(S)[0] @ (lie_opt.inverse_dynamics(arm, q, qd, qdd) - dyn.applied)
+
     tau, state = jax.jit(jax.vmap(dyn.torques_and_state))(qa, qda, qdda)
-    assert_close(tau, jax.jit(jax.vmap(dyn.torques))(qa, qda, qdda), "lie_identity", "torques")
+    assert_close(tau, jax.jit(jax.vmap(formed_here))(qa, qda, qdda), "lie_identity", "torques")
     for got, want in zip(state, jax.jit(jax.vmap(dyn.full_state))(qa, qda, qdda)):
         assert_close(got, want, "lie_identity", "full state")
     rocker = closed.ClosedChainDynamics(four_bar.replace(actuated=(2,)))

@@ -2,8 +2,6 @@
 group and algebra identities, the generalized inertia, exp/log round trips and finite gradients
 at and near the singular points (rotation angles 0 and pi)."""
 
-from types import SimpleNamespace
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -15,9 +13,7 @@ from lie_opt._src import lie as _lie
 
 from tolerances import assert_close
 
-# Every primitive jitted once per input shape: op-by-op dispatch of the un-jitted functions (and
-# of their jacobians) costs seconds in total, a compile a fraction of that.
-lie = SimpleNamespace(**{name: jax.jit(getattr(_lie, name)) for name in _lie.__all__})
+lie = _lie  # every public primitive is a jitted function
 
 # |w| below which lie.py switches to Taylor series (docs/spatial_algebra.md); lie.py keeps it in
 # a private constant, so the tests restate it.
@@ -79,8 +75,10 @@ def test_cross_is_the_cross_product_along_any_axis():
     a, b = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
     assert_close(lie.cross(a, b), np.cross(a, b), "lie_identity", "cross, last axis")
     A, B = rng.normal(size=(2, 3, 1)), rng.normal(size=(2, 3, 5))
-    got = jax.jit(_lie.cross, static_argnames="axis")(A, B, axis=1)
-    assert_close(got, np.cross(A, B, axis=1), "lie_identity", "cross along axis 1, broadcast")
+    assert_close(lie.cross(A, B, axis=1), np.cross(A, B, axis=1), "lie_identity", "axis 1, broadcast")
+    for a, b in [(np.ones(6), np.ones(6)), (np.ones((2, 3)), np.ones(3))]:
+        with pytest.raises(ValueError, match="a, b: expected arrays of one rank with length 3"):
+            lie.cross(a, b)
 
 
 def test_vee_reads_the_skew_part():

@@ -342,6 +342,26 @@ MUTATIONS: dict[str, Mutation] = {
         "    if callable(value):\n        return getattr(value, '__qualname__', '?')\n"
         "    raise _Unstorable(type(value).__name__)\n",
         (T + "test_cache.py",)),
+    "cross_component_sign": Mutation(  # the first component of a x b with its sign flipped
+        S + "lie.py",
+        "[a1 * b2 - a2 * b1, a2 * b0 - a0 * b2",
+        "[a2 * b1 - a1 * b2, a2 * b0 - a0 * b2",
+        (T + "test_lie.py::test_cross_is_the_cross_product_along_any_axis",)),
+    "sampled_torques_unguarded": Mutation(  # torques where the loops failed to close, not NaN
+        S + "closed_dynamics.py",
+        "tau = self.guard(q, Jp, P @ self.reduced_torques(q, qd, qdd), status=status)[0]",
+        "tau = P @ self.reduced_torques(q, qd, qdd)",
+        (T + "test_closed_dynamics.py::test_torques_and_state_share_one_dependent_solve",)),
+    "sample_solves_twice": Mutation(  # the sampled state from a second dependent solve
+        S + "closed_dynamics.py",
+        "return tau, (q, qd, qdd, status)",
+        "return tau, self.full_state(qa, qd_a, qdd_a)",
+        (T + "test_closed_dynamics.py::test_torques_and_state_share_one_dependent_solve",)),
+    "exp_translation_term": Mutation(  # J_l(w) v loses its [w]^2 term
+        S + "lie.py",
+        "p = v + B[..., None] * cross(w, v) + C[..., None] * _hat2_apply(w, v)",
+        "p = v + B[..., None] * cross(w, v)",
+        (T + "test_lie.py::test_exp_matches_scipy_expm",)),
 }
 
 

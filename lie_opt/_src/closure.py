@@ -183,7 +183,7 @@ def select_rows(
     n = model.n
     dep = [j for j in range(n) if j not in independent]
     q0 = np.zeros(n) if reference is None else np.asarray(reference, dtype=np.float64)
-    J = np.asarray(jax.jit(constraint_jacobian)(model, jnp.asarray(q0)))  # one compile, not one per op
+    J = np.asarray(constraint_jacobian(model, jnp.asarray(q0)))
     s = np.linalg.svd(J, compute_uv=False)
     rank = int(np.sum(s > rank_tol * max(s[0], 1.0))) if s.size else 0
     if rank != len(dep):

@@ -8,6 +8,8 @@ instance and batched with ``jax.vmap``.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jax import lax
@@ -48,10 +50,14 @@ def _component(x: Array, i: int, axis: int) -> Array:
     return lax.index_in_dim(x, i, axis % x.ndim, keepdims=False)
 
 
+@functools.partial(jax.jit, static_argnames="axis")
 def cross(a: ArrayLike, b: ArrayLike, axis: int = -1) -> Array:
     """a x b along ``axis`` (length 3) of arrays of one rank that broadcast, from the scalar
-    components (as ``jnp.cross`` computes it, which XLA's CPU backend fuses best)."""
+    components taken along ``axis`` (``jnp.cross`` moves the axis last and back)."""
     a, b = jnp.asarray(a), jnp.asarray(b)
+    if a.ndim != b.ndim or a.shape[axis] != 3 or b.shape[axis] != 3:
+        raise ValueError(f"a, b: expected arrays of one rank with length 3 along axis {axis}, "
+                         f"got shapes {a.shape} and {b.shape}")
     a0, a1, a2 = (_component(a, i, axis) for i in range(3))
     b0, b1, b2 = (_component(b, i, axis) for i in range(3))
     return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis)
@@ -326,10 +332,10 @@ def spatial_inertia(mass: ArrayLike, com: ArrayLike, inertia_com: ArrayLike) -> 
     )
 
 
-# Every primitive is its own jitted function: a program that applies one to arrays of one shape
-# many times (every link, every derivative pass) traces it once and holds it once in its
-# StableHLO, as a called function, instead of a fresh copy per use; XLA inlines the calls, so the
-# compiled code is the same.
+# Every primitive is a jitted function (``cross`` above, with its static axis): a program that
+# applies one to arrays of one shape many times (every link, every derivative pass) traces it
+# once and holds it once in its StableHLO, as a called function that XLA inlines.
 for _name in __all__:
-    globals()[_name] = jax.jit(globals()[_name], static_argnames=("axis",) if _name == "cross" else ())
+    if _name != "cross":
+        globals()[_name] = jax.jit(globals()[_name])
 del _name

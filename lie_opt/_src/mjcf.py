@@ -184,10 +184,7 @@ def _exp_screw(S: np.ndarray, theta: float) -> np.ndarray:
     theta = 0 (a joint whose reference is zero, the usual case) without compiling exp."""
     if theta == 0.0:
         return np.eye(4)
-    return np.asarray(_exp(np.asarray(S, dtype=np.float64) * theta))
-
-
-_exp = jax.jit(lie.exp)  # one compilation, instead of one per primitive op
+    return np.asarray(lie.exp(np.asarray(S, dtype=np.float64) * theta))
 
 
 def _body_inertia(mj, b: int, T_link_body: np.ndarray) -> np.ndarray:

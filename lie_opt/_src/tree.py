@@ -35,17 +35,6 @@ def uses_scan(model: "Model") -> bool:
     return mode == "scan" or (mode == "auto" and n > AUTO_SCAN_THRESHOLD)
 
 
-# From this many links on, an unrolled walk calls its step as one jitted function: traced once and
-# held once in the program's StableHLO instead of once per link (XLA inlines the calls, so the
-# compiled code is the same). The Panda's solve program traces in a quarter less time; for two
-# links the extra function costs more than it saves.
-SHARED_STEP_MIN_LINKS = 4
-
-
-def _shared(model: "Model", step: Callable) -> Callable:
-    return jax.jit(step) if model.n >= SHARED_STEP_MIN_LINKS else step
-
-
 def _index(tree: PyTree, i) -> PyTree:
     return jax.tree.map(lambda a: a[i], tree)
 
@@ -59,7 +48,6 @@ def forward_walk(
     """out_i = step(out_parent(i), xs_i) with out_{-1} = base; returns outputs stacked (n, ...)."""
     parents, n = model.parents, model.n
     if not uses_scan(model):
-        step = _shared(model, step)
         outs: list[PyTree] = []
         for i, p in enumerate(parents):
             outs.append(step(base if p < 0 else outs[p], _index(xs, i)))
@@ -88,7 +76,6 @@ def backward_walk(
     the empty sum. Returns out stacked (n, ...) in link order."""
     parents, n = model.parents, model.n
     if not uses_scan(model):
-        step = _shared(model, step)
         acc: list[PyTree] = [zero] * n
         outs: list[PyTree] = [None] * n
         for i in reversed(range(n)):
