@@ -144,7 +144,8 @@ def test_torques_and_state_share_one_dependent_solve(arm, four_bar):
     dyn = closed.ClosedChainDynamics(arm)
     qa, qda, qdda = _states(np.random.default_rng(5), dyn, 3)
     assert _dependent_solves(dyn.torques_and_state, qa[0], qda[0], qdda[0]) == 1
-    assert _dependent_solves(lambda *x: (dyn.torques(*x), dyn.full_state(*x)), qa[0], qda[0], qdda[0]) == 2
+    apart = lambda *x: (dyn.torques(*x), dyn.full_state(*x))
+    assert _dependent_solves(apart, qa[0], qda[0], qdda[0]) == 2
 
     def formed_here(qa, qda, qdda):
         q, qd, qdd, _, _, S = dyn.kinematics(qa, qda, qdda)

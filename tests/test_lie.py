@@ -75,7 +75,7 @@ def test_cross_is_the_cross_product_along_any_axis():
     a, b = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
     assert_close(lie.cross(a, b), np.cross(a, b), "lie_identity", "cross, last axis")
     A, B = rng.normal(size=(2, 3, 1)), rng.normal(size=(2, 3, 5))
-    assert_close(lie.cross(A, B, axis=1), np.cross(A, B, axis=1), "lie_identity", "axis 1, broadcast")
+    assert_close(lie.cross(A, B, axis=1), np.cross(A, B, axis=1), "lie_identity", "axis 1")
     for a, b in [(np.ones(6), np.ones(6)), (np.ones((2, 3)), np.ones(3))]:
         with pytest.raises(ValueError, match="a, b: expected arrays of one rank with length 3"):
             lie.cross(a, b)

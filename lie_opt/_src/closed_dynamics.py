@@ -326,7 +326,9 @@ class ClosedChainDynamics(Dynamics):
         """tau_red - tau_applied (n,): the spanning tree's torques less the applied ones."""
         return inverse_dynamics(self.model, q, qd, qdd, self.f_ext) - self.applied
 
-    def guard(self, q: Array, Jp: Array, *arrays: Array, status: Array | None = None) -> tuple[Array, ...]:
+    def guard(
+        self, q: Array, Jp: Array, *arrays: Array, status: Array | None = None
+    ) -> tuple[Array, ...]:
         """NaN where the closure failed (``status``, default this sample's), so a cost evaluated
         there is not finite and a line search backs off instead of accepting a point off the
         constraint manifold."""
