@@ -13,6 +13,8 @@ compilation cache is off.
 jit(vmap) over 1024 random states of random_chain_7 and random_chain_28), the same way.
 ``--extra JSON``: instead of XLA's defaults, lie_opt's options plus these (e.g.
 ``'{"xla_disable_hlo_passes": "while-loop-invariant-code-motion"}'``), named "extra".
+``--base JSON``: options added to lie_opt's on both sides (e.g. the test suite's
+``'{"xla_backend_optimization_level": 0}'``); needs ``--extra``.
 ``--batch B``: the program of ``solve_batch`` over B boundary pairs (the case's start and goal
 moved by seeded uniform draws of +-0.05 rad) instead of the solo solve.
 """
@@ -34,17 +36,18 @@ from benchmarks import common  # noqa: E402
 CASES = ("two_link", "closed_chain", "rower", "panda")
 
 
-def _variants(extra: dict | None) -> dict:
-    """{"lie_opt": lie_opt's options, other: XLA's defaults (None) or lie_opt's plus ``extra``}."""
+def _variants(extra: dict | None, base: dict | None = None) -> dict:
+    """{"lie_opt": lie_opt's options (plus ``base``), other: XLA's defaults (None) or those plus
+    ``extra``}."""
     import lie_opt
 
-    base = lie_opt.compiler_options()
+    base = dict(lie_opt.compiler_options() or {}, **base) if base else lie_opt.compiler_options()
     return {"lie_opt": base, "xla_defaults": None} if extra is None else \
         {"lie_opt": base, "extra": dict(base or {}, **extra)}
 
 
 def measure(case: str, repeats: int, options_first: bool, extra: dict | None = None,
-            batch: int | None = None) -> dict:
+            batch: int | None = None, base: dict | None = None) -> dict:
     import jax
     import numpy as np
 
@@ -63,7 +66,7 @@ def measure(case: str, repeats: int, options_first: bool, extra: dict | None = N
         solve = lambda s, g: lie_opt.solve_batch(p, s, g, method="newton", matmul_precision=None)
     with jax.default_matmul_precision("float32"):
         lowered = jax.jit(solve).trace(*args).lower()
-    variants = _variants(extra)
+    variants = _variants(extra, base)
     other = next(k for k in variants if k != "lie_opt")
     order = ["lie_opt", other] if options_first else [other, "lie_opt"]
     compiled, row = {}, dict(case=case, batch=batch, compiled_first=order[0], options=variants)
@@ -144,18 +147,23 @@ def main(argv=None) -> int:
     ap.add_argument("--passes", action="store_true", help="the per-state passes instead of the cases")
     ap.add_argument("--extra", type=json.loads, default=None,
                     help="JSON options added to lie_opt's, set against lie_opt's (default: XLA's defaults)")
+    ap.add_argument("--base", type=json.loads, default=None,
+                    help="JSON options added to lie_opt's on both sides (needs --extra)")
     ap.add_argument("--batch", type=int, default=None, help="solve_batch over this many pairs")
     args = ap.parse_args(argv)
     common.setup_jax("cpu", "float64")
     if args.passes and (args.extra is not None or args.batch is not None):
         ap.error("--passes compares XLA's defaults with lie_opt's options only (no --extra, --batch)")
+    if args.base is not None and args.extra is None:
+        ap.error("--base needs --extra (it adds to both sides of that comparison)")
     if args.passes:
         common.write_json(args.out, dict(machine=common.machine(), command=" ".join(sys.argv),
                                          repeats=args.repeats, rows=measure_passes(args.repeats)))
         return 0
     rows = []
     for i, case in enumerate(args.cases):
-        r = measure(case, args.repeats, options_first=i % 2 == 0, extra=args.extra, batch=args.batch)
+        r = measure(case, args.repeats, options_first=i % 2 == 0, extra=args.extra, batch=args.batch,
+                    base=args.base)
         rows.append(r)
         o = "xla_defaults" if args.extra is None else "extra"
         print(f"{case:13s} compile {r[f'compile_s_{o}']:6.2f} s ({o}) -> "

@@ -1,12 +1,13 @@
 """Shared test set-up: float64 everywhere, deterministic random states, the two-link lift.
 
 The suite is dominated by XLA compile time, not run time, on the 2-core CI machine, so the
-tests compile with XLA's backend optimisation level 0 (about a third less CPU time) and with the
+tests compile with XLA's backend optimisation level 0 (about a third less CPU time), with the
 classic CPU fusion emitters that lie_opt's own programs use (``lie_opt.compiler_options()``:
-about half the compile time). Both change results by rounding only (~1e-14, well inside
-tests/tolerances.py); benchmarks and users keep the default optimisation level, and
-test_solvers.py::test_solve_with_default_xla_optimization runs a solve with it. Set
-LIE_OPT_TEST_XLA_OPT=1 to run the whole suite with XLA's defaults.
+about half the compile time) and without XLA's while-loop simplifier and loop-invariant code
+motion (a third less again for the solve programs, whose loop bodies are large). All three
+change results by rounding only (~1e-14, well inside tests/tolerances.py); benchmarks and users
+keep XLA's optimisation level, and test_solvers.py::test_solve_with_default_xla_optimization
+runs a solve with it. Set LIE_OPT_TEST_XLA_OPT=1 to run the whole suite with XLA's defaults.
 """
 
 import os
@@ -22,12 +23,18 @@ if "LIE_OPT_CACHE_DIR" not in os.environ:
 # Rendering tests run headless: MuJoCo's EGL backend (GPU or Mesa), chosen before mujoco loads.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+# At optimisation level 0 these two passes take 30-40 % of a solve program's compile time and
+# leave its run time as it is (benchmarks/results/cold_start_cpu/, "While-loop passes").
+TEST_SKIPPED_HLO_PASSES = ("while-loop-invariant-code-motion", "simplify-while-loops")
+
 if os.environ.get("LIE_OPT_TEST_XLA_OPT") != "1":
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_backend_optimization_level" not in flags:
         flags += " --xla_backend_optimization_level=0"
     if "xla_cpu_use_fusion_emitters" not in flags:
         flags += " --xla_cpu_use_fusion_emitters=false"
+    if "xla_disable_hlo_passes" not in flags:
+        flags += " --xla_disable_hlo_passes=" + ",".join(TEST_SKIPPED_HLO_PASSES)
     os.environ["XLA_FLAGS"] = flags.strip()
 
 import jax  # noqa: E402  (after XLA_FLAGS)

@@ -572,12 +572,14 @@ DEFAULT_OPT_SCRIPT = textwrap.dedent(
 
 
 def test_solve_with_default_xla_optimization(newton_solution):
-    """The suite compiles at XLA's optimisation level 0 (conftest.py); users get the default.
+    """The suite compiles at XLA's optimisation level 0 without two while-loop passes
+    (conftest.py); users get XLA's defaults.
     A Newton solve of the lift compiled with the default options, in a fresh process, converges
     to the optimum found here, in the same number of iterations."""
     flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split()
                      if "xla_backend_optimization_level" not in f
-                     and "xla_cpu_use_fusion_emitters" not in f)
+                     and "xla_cpu_use_fusion_emitters" not in f
+                     and "xla_disable_hlo_passes" not in f)
     out = _python(DEFAULT_OPT_SCRIPT, flags)
     assert out.returncode == 0, out.stderr[-3000:]
     got = json.loads(out.stdout.strip().splitlines()[-1])
