@@ -155,8 +155,9 @@ def test_compiler_options_are_lie_opts_own_and_can_be_turned_off(monkeypatch):
         assert options == {"xla_cpu_use_fusion_emitters": False}
     monkeypatch.setenv("LIE_OPT_FAST_COMPILE", "1")
     if jax.default_backend() == "cpu":
-        assert lie_opt.compiler_options() == {"xla_cpu_use_fusion_emitters": False,
-                                              "xla_backend_optimization_level": 0}
+        assert lie_opt.compiler_options() == {
+            "xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 0,
+            "xla_disable_hlo_passes": "while-loop-invariant-code-motion,simplify-while-loops"}
     monkeypatch.setenv("LIE_OPT_XLA_DEFAULTS", "1")
     assert lie_opt.compiler_options() is None
 

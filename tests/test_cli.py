@@ -24,6 +24,8 @@ def test_run_two_link_newton_writes_results(tmp_path, capsys):
     assert row["status"] == "CONVERGED" and row["converged"]
     assert 0 < row["iterations"] < 200
     assert summary["best_method"] == "newton"
+    if summary["machine"]["device"].startswith("cpu"):  # the command's fast-compile options
+        assert summary["xla_options"]["xla_backend_optimization_level"] == 0
 
     data = np.load(tmp_path / "newton.npz")
     for key in ("params", "times", "q", "qd", "qdd", "tau", "history_cost", "history_grad_norm"):
@@ -49,9 +51,10 @@ def test_run_two_link_newton_writes_results(tmp_path, capsys):
 @pytest.mark.parametrize("command", [["run", "two_link"],
                                      ["solve", "two_link", "--start", "start", "--goal", "goal",
                                       "--duration", "1"]])
-def test_fast_compile_holds_for_the_command_only(tmp_path, monkeypatch, command):
-    """--fast-compile gives the command lie_opt's fast-compile options (on a CPU) and leaves the
-    caller's afterwards."""
+def test_a_command_compiles_fast_unless_told_to_optimize(tmp_path, monkeypatch, command):
+    """A command compiles with lie_opt's fast-compile options (on a CPU) by default and with
+    --fast-compile, with its full options under --optimize, whatever LIE_OPT_FAST_COMPILE says;
+    the caller's variable is as before afterwards. The summary names the options."""
     import os
 
     import jax
@@ -65,14 +68,16 @@ def test_fast_compile_holds_for_the_command_only(tmp_path, monkeypatch, command)
     monkeypatch.setattr(cli, "_cmd_solve", record)
     assert cli.main([*command, "--no-cache", "--out", tmp_path]) == 0
     assert cli.main([*command, "--no-cache", "--fast-compile", "--out", tmp_path]) == 0
-    after = lie_opt.compiler_options()
-    monkeypatch.setenv("LIE_OPT_FAST_COMPILE", "0")  # a caller's own value is restored too
-    assert cli.main([*command, "--no-cache", "--fast-compile", "--out", tmp_path]) == 0
-    assert os.environ["LIE_OPT_FAST_COMPILE"] == "0"
+    assert "LIE_OPT_FAST_COMPILE" not in os.environ
+    monkeypatch.setenv("LIE_OPT_FAST_COMPILE", "1")  # a caller's own value is restored too
+    assert cli.main([*command, "--no-cache", "--optimize", "--out", tmp_path]) == 0
+    assert os.environ["LIE_OPT_FAST_COMPILE"] == "1"
+    with pytest.raises(SystemExit):  # one or the other
+        cli.main([*command, "--no-cache", "--optimize", "--fast-compile", "--out", tmp_path])
     if jax.default_backend() == "cpu":
-        assert "xla_backend_optimization_level" not in seen[0]
-        assert seen[1]["xla_backend_optimization_level"] == 0 == seen[2]["xla_backend_optimization_level"]
-        assert "xla_backend_optimization_level" not in after
+        assert seen[0]["xla_backend_optimization_level"] == 0 == seen[1]["xla_backend_optimization_level"]
+        assert "while-loop-invariant-code-motion" in seen[0]["xla_disable_hlo_passes"]
+        assert seen[2] == {"xla_cpu_use_fusion_emitters": False}
 
 
 def test_list_names_the_case_studies(capsys):

@@ -562,6 +562,7 @@ DEFAULT_OPT_SCRIPT = textwrap.dedent(
     import lie_opt
 
     assert "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", "")
+    assert "xla_disable_hlo_passes" not in os.environ.get("XLA_FLAGS", "")
     assert jnp.zeros(1).dtype == jnp.float64
     p = lie_opt.MinEffortProblem(lie_opt.models.two_link(), [-np.pi / 2, 0.0], [np.pi / 2, 0.0], 1.0)
     r = lie_opt.solve(p, "newton", throw=False)

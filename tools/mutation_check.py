@@ -239,11 +239,11 @@ MUTATIONS: dict[str, Mutation] = {
         "order = np.argsort(np.asarray(self.independent + self.dependent, dtype=int))",
         "order = np.asarray(self.independent + self.dependent, dtype=int)",
         (T + "test_closed_dynamics.py",)),
-    "fast_compile_leaks": Mutation(  # --fast-compile stays on after the command
+    "fast_compile_leaks": Mutation(  # the command's fast-compile setting stays on after it
         S + "cli.py",
         '            os.environ.pop("LIE_OPT_FAST_COMPILE", None)',
         "            pass",
-        (T + "test_cli.py::test_fast_compile_holds_for_the_command_only",)),
+        (T + "test_cli.py::test_a_command_compiles_fast_unless_told_to_optimize",)),
     "fast_compile_ignored": Mutation(  # LIE_OPT_FAST_COMPILE=1 changes nothing
         S + "cache.py",
         "        options.update(FAST_COMPILE_OPTIONS)",

@@ -140,9 +140,13 @@ CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
 # ``LIE_OPT_FAST_COMPILE=1`` (the command line's ``--fast-compile``) adds XLA's backend (LLVM)
-# optimization level 0: on a CPU the case studies' solve programs compile in about half the time
-# and run 2.6-3.4x slower (benchmarks/results/cold_start_cpu/, "Fast compilation").
-FAST_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0}
+# optimization level 0 and drops XLA's while-loop simplifier and loop-invariant code motion: on a
+# CPU the case studies' solve programs compile in a quarter to a third of the time and run 2-5x
+# slower (benchmarks/results/cold_start_cpu/, "Fast compilation" and "While-loop passes").
+FAST_COMPILE_OPTIONS = {
+    "xla_backend_optimization_level": 0,
+    "xla_disable_hlo_passes": "while-loop-invariant-code-motion,simplify-while-loops",
+}
 
 
 def compiler_options() -> dict | None:

@@ -17,7 +17,8 @@ a per-iteration table), print a summary and write into ``--out`` (default ``resu
     METHOD.npz              params, times, q, qd, qdd, tau, q_all (every joint; closed chains),
                             history_cost, history_grad_norm, history_step (iterations 0..k),
                             cost, grad_norm, status, iterations
-    summary.json            per method: iterations, status, cost, |grad|, timings; the machine
+    summary.json            per method: iterations, status, cost, |grad|, timings; the XLA
+                            options the programs were compiled with; the machine
     METHOD_trajectory.png   joint values and torques over time (dashed: the initial guess)
     convergence.png         |grad J| and J - J* per iteration (when several methods ran)
     motion.png, motion.gif  the best method's motion over the initial guess's (stick figures)
@@ -27,8 +28,9 @@ a per-iteration table), print a summary and write into ``--out`` (default ``resu
 Timing: each method's solve program is compiled (or loaded from the cache), then run
 ``--repeats`` times (default 1): "1st solve" in the summary is the time until the first solve
 returned (compilation included), "wall" the best solve's own time (with one run, the program's
-first, its one-time start-up included: 40 ms for the two-link program, 0.25-0.45 s for the
-rower's; ``--repeats 3`` for a warm time).
+first, its one-time start-up included; ``--repeats 3`` for a warm time). A command compiles for
+a fast start (``--fast-compile``, the default: on a CPU a quarter to a third of the compile time,
+the solve 2-5x slower); ``--optimize`` compiles as the library's ``solve`` does, for timing.
 """
 
 from __future__ import annotations
@@ -242,6 +244,7 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
     figures into ``args.out`` (default results/LABEL); 0 if every cost is finite."""
     import numpy as np
 
+    from . import cache
     from .status import Status
 
     methods = METHODS if args.method == "all" else (args.method,)
@@ -285,7 +288,7 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
         initial_cost=float(results[best].history.cost[0]), best_method=best, methods=rows,
         files=dict(npz={m: f"{m}.npz" for m in methods},
                    figures={k: os.path.basename(v) for k, v in figures.items()}),
-        machine=machine_info(),
+        xla_options=cache.compiler_options(), machine=machine_info(),
     )
     _write_json(os.path.join(out, "summary.json"), summary)
     print(f"wrote {out}/summary.json and " + ", ".join(f"{m}.npz" for m in methods))
@@ -389,9 +392,18 @@ def _parser() -> argparse.ArgumentParser:
         c.add_argument("--no-cache", action="store_true",
                        help="do not use the persistent compilation cache ($LIE_OPT_CACHE_DIR, else "
                             "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")
-        c.add_argument("--fast-compile", action="store_true",
-                       help="compile at LLVM's optimization level 0: about half the compile time, "
-                            "2.6-3.4x the solve time (on a CPU; LIE_OPT_FAST_COMPILE=1 does the same)")
+        c.set_defaults(optimize=False)  # before the two flags, whose help then names no default
+        level = c.add_mutually_exclusive_group()
+        level.add_argument("--fast-compile", dest="optimize", action="store_false",
+                           default=argparse.SUPPRESS,
+                           help="(the default) compile for a fast start: on a CPU, LLVM's "
+                                "optimization level 0 without XLA's while-loop passes "
+                                "(LIE_OPT_FAST_COMPILE=1); a quarter to a third of the compile "
+                                "time, the solve 2-5x slower")
+        level.add_argument("--optimize", dest="optimize", action="store_true",
+                           default=argparse.SUPPRESS,
+                           help="compile at XLA's full optimization level (as the library's solve "
+                                "does): for timing solves (--repeats)")
     sub.add_parser("robots", help="list the robots of the offline registry", formatter_class=fmt)
     return p
 
@@ -420,8 +432,9 @@ def main(argv=None) -> int:
         if folder is not None:
             print(f"compilation cache: {folder}")
     previous = os.environ.get("LIE_OPT_FAST_COMPILE")
-    if args.fast_compile:  # for this command only (main may be called from Python)
-        os.environ["LIE_OPT_FAST_COMPILE"] = "1"
+    # For this command only (main may be called from Python): a command solves once, so its
+    # compile time outweighs a slower solve.
+    os.environ["LIE_OPT_FAST_COMPILE"] = "0" if args.optimize else "1"
     try:
         return _cmd_run(args) if args.command == "run" else _cmd_solve(args)
     finally:
