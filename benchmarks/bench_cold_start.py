@@ -6,7 +6,9 @@ processes: the Newton solve program's trace, lower and compile times (with
 size, the first and a warm solve, once with an empty persistent cache ("cold") and once more
 with the cache the first process left ("again"); then the whole command ``lie-opt run CASE
 --method newton --no-figures`` (the Panda: ``lie-opt solve panda ...`` with the same problem)
-cold and again, whose solve loads the stored program on the second run.
+cold and again, whose solve loads the stored program on the second run; the command compiles
+with its default (fast-compile) options, so a ``--baseline`` before that default compares two
+settings as well as two versions.
 
     python benchmarks/bench_cold_start.py [--cases two_link closed_chain rower panda]
                                           [--baseline DIR] [--rounds R] [--out FILE.json]

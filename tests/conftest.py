@@ -23,8 +23,8 @@ if "LIE_OPT_CACHE_DIR" not in os.environ:
 # Rendering tests run headless: MuJoCo's EGL backend (GPU or Mesa), chosen before mujoco loads.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# At optimisation level 0 these two passes take 30-40 % of a solve program's compile time and
-# leave its run time as it is (benchmarks/results/cold_start_cpu/, "While-loop passes").
+# At optimisation level 0 these two passes take a third to a half of a solve program's compile
+# time and leave its run time within 15 % (benchmarks/results/cold_start_cpu/, "While-loop passes").
 TEST_SKIPPED_HLO_PASSES = ("while-loop-invariant-code-motion", "simplify-while-loops")
 
 if os.environ.get("LIE_OPT_TEST_XLA_OPT") != "1":

@@ -162,6 +162,59 @@ def test_compiler_options_are_lie_opts_own_and_can_be_turned_off(monkeypatch):
     assert lie_opt.compiler_options() is None
 
 
+LOOP_PASSES_SCRIPT = textwrap.dedent(
+    """
+    import json
+    import os
+    import re
+
+    import jax
+    import jax.numpy as jnp
+
+    import lie_opt
+
+    def sine_in_loop(text):  # a sine in a computation reachable from a while loop's body
+        comps, cur = {}, None
+        for line in text.splitlines():
+            m = re.match(r"^(?:ENTRY )?%?([\\w.\\-]+) [^=]*\\{$", line)
+            if m:
+                cur = m.group(1)
+                comps[cur] = ""
+            elif cur:
+                comps[cur] += line + "\\n"
+        inside, todo = set(), re.findall(r"body=%?([\\w.\\-]+)", text)
+        while todo:
+            c = todo.pop()
+            if c in comps and c not in inside:
+                inside.add(c)
+                todo += re.findall(r"(?:calls|body|condition|to_apply)=%?([\\w.\\-]+)", comps[c])
+        return any(" sine(" in comps[c] for c in inside)
+
+    os.environ["LIE_OPT_FAST_COMPILE"] = "1"
+    fast = lie_opt.compiler_options()
+    plain = {k: v for k, v in fast.items() if k != "xla_disable_hlo_passes"}
+    f = lambda c, x: jax.lax.fori_loop(0, 10, lambda i, x: x * jnp.sin(c) + 1.0, x)
+    lowered = jax.jit(f).lower(1.0, jnp.ones(3))
+    print(json.dumps([sine_in_loop(lowered.compile(o).as_text()) for o in (fast, plain)]))
+    """
+)
+
+
+def test_the_fast_compile_options_turn_the_loop_passes_off():
+    """XLA ignores pass names it does not know, so the fast-compile options are checked by
+    their effect, in a process without the suite's XLA_FLAGS: a loop-invariant sine stays in
+    the loop's body with them, and loop-invariant code motion hoists it without them."""
+    import jax
+
+    if jax.default_backend() != "cpu":
+        pytest.skip("the fast-compile options are the CPU's")
+    env = dict(os.environ, XLA_FLAGS="")
+    p = subprocess.run([sys.executable, "-c", LOOP_PASSES_SCRIPT], env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert json.loads(p.stdout.strip().splitlines()[-1]) == [True, False]
+
+
 def test_fast_compilation_compiles_a_loaded_program_anew(store, monkeypatch, two_link):
     """A stored solve already loaded in this process compiles again once LIE_OPT_FAST_COMPILE=1
     changes lie_opt's options (and not again after), with the same result to rounding (the

@@ -54,7 +54,7 @@ def test_run_two_link_newton_writes_results(tmp_path, capsys):
 def test_a_command_compiles_fast_unless_told_to_optimize(tmp_path, monkeypatch, command):
     """A command compiles with lie_opt's fast-compile options (on a CPU) by default and with
     --fast-compile, with its full options under --optimize, whatever LIE_OPT_FAST_COMPILE says;
-    the caller's variable is as before afterwards. The summary names the options."""
+    the caller's variable is as before afterwards, also when the command raises."""
     import os
 
     import jax
@@ -74,6 +74,19 @@ def test_a_command_compiles_fast_unless_told_to_optimize(tmp_path, monkeypatch, 
     assert os.environ["LIE_OPT_FAST_COMPILE"] == "1"
     with pytest.raises(SystemExit):  # one or the other
         cli.main([*command, "--no-cache", "--optimize", "--fast-compile", "--out", tmp_path])
+
+    def fail(args):
+        raise RuntimeError("the command failed")
+
+    monkeypatch.setattr(cli, "_cmd_run", fail)
+    monkeypatch.setattr(cli, "_cmd_solve", fail)
+    with pytest.raises(RuntimeError):
+        cli.main([*command, "--no-cache", "--out", tmp_path])
+    assert os.environ["LIE_OPT_FAST_COMPILE"] == "1"
+    monkeypatch.delenv("LIE_OPT_FAST_COMPILE")
+    with pytest.raises(RuntimeError):
+        cli.main([*command, "--no-cache", "--out", tmp_path])
+    assert "LIE_OPT_FAST_COMPILE" not in os.environ
     if jax.default_backend() == "cpu":
         assert seen[0]["xla_backend_optimization_level"] == 0 == seen[1]["xla_backend_optimization_level"]
         assert "while-loop-invariant-code-motion" in seen[0]["xla_disable_hlo_passes"]

@@ -106,8 +106,8 @@ TOL = {
     # iterations on the two-link lift. Measured C = 2.7e-3, 2.9e-3, 3.0e-3 (|g| 14.7 -> 0.59 ->
     # 1.0e-3 -> 3.0e-9); 10x headroom. Linear convergence at rate r gives r / |g_k|, far above it.
     "newton_quadratic": 3e-2,
-    # The same Newton solve compiled at XLA's default optimisation level and at level 0 (the
-    # suite's): results differ by rounding (~1e-14 per sample), the optimum by ~cond(H) times
+    # The same Newton solve compiled at XLA's default optimisation level and at level 0 without
+    # the while-loop passes (the suite's): results differ by rounding (~1e-14 per sample), the optimum by ~cond(H) times
     # that, as for "optimum_analytic_vs_autodiff".
     "xla_opt_level": 1e-9,
     # Implicit derivatives of a solve against central differences (h = 1e-5) of re-solves at

@@ -250,11 +250,17 @@ MUTATIONS: dict[str, Mutation] = {
         'os.environ["LIE_OPT_FAST_COMPILE"] = "0"',
         (T + "test_cli.py::test_a_command_compiles_fast_unless_told_to_optimize",
          T + "test_cli.py::test_run_two_link_newton_writes_results")),
+    "optimize_ignored": Mutation(  # --optimize compiles with the fast options all the same
+        S + "cli.py",
+        'os.environ["LIE_OPT_FAST_COMPILE"] = "0" if args.optimize else "1"',
+        'os.environ["LIE_OPT_FAST_COMPILE"] = "1"',
+        (T + "test_cli.py::test_a_command_compiles_fast_unless_told_to_optimize",)),
     "fast_compile_keeps_loop_passes": Mutation(  # the fast options keep XLA's while-loop passes
         S + "cache.py",
         '    "xla_disable_hlo_passes": "while-loop-invariant-code-motion,simplify-while-loops",\n}',
         "}",
         (T + "test_cache.py::test_compiler_options_are_lie_opts_own_and_can_be_turned_off",
+         T + "test_cache.py::test_the_fast_compile_options_turn_the_loop_passes_off",
          T + "test_cli.py::test_a_command_compiles_fast_unless_told_to_optimize")),
     "fast_compile_ignored": Mutation(  # LIE_OPT_FAST_COMPILE=1 changes nothing
         S + "cache.py",

@@ -141,8 +141,9 @@ CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 # ``LIE_OPT_FAST_COMPILE=1`` (the command line's ``--fast-compile``) adds XLA's backend (LLVM)
 # optimization level 0 and drops XLA's while-loop simplifier and loop-invariant code motion: on a
-# CPU the case studies' solve programs compile in a quarter to a third of the time and run 2-5x
-# slower (benchmarks/results/cold_start_cpu/, "Fast compilation" and "While-loop passes").
+# CPU the case studies' solve programs compile in a quarter to a third of the time and run 2.5-4x
+# slower (benchmarks/results/cold_start_cpu/, "Fast compilation" and "While-loop passes at level
+# 0").
 FAST_COMPILE_OPTIONS = {
     "xla_backend_optimization_level": 0,
     "xla_disable_hlo_passes": "while-loop-invariant-code-motion,simplify-while-loops",
@@ -152,8 +153,8 @@ FAST_COMPILE_OPTIONS = {
 def compiler_options() -> dict | None:
     """The XLA compiler options lie_opt compiles its own programs with on the default backend
     (None where it uses XLA's defaults, e.g. off the CPU or with ``LIE_OPT_XLA_DEFAULTS=1``;
-    with ``LIE_OPT_FAST_COMPILE=1`` also LLVM's optimization level 0, for programs that run
-    once). For a solve under your own ``jax.jit``, pass them to it,
+    with ``LIE_OPT_FAST_COMPILE=1`` also LLVM's optimization level 0 without XLA's while-loop
+    simplifier and loop-invariant code motion, for programs that run once). For a solve under your own ``jax.jit``, pass them to it,
     ``jax.jit(f, compiler_options=lie_opt.compiler_options())``, to compile as fast."""
     if jax.default_backend() != "cpu" or os.environ.get("LIE_OPT_XLA_DEFAULTS") == "1":
         return None

@@ -18,7 +18,8 @@ a per-iteration table), print a summary and write into ``--out`` (default ``resu
                             history_cost, history_grad_norm, history_step (iterations 0..k),
                             cost, grad_norm, status, iterations
     summary.json            per method: iterations, status, cost, |grad|, timings; the XLA
-                            options the programs were compiled with; the machine
+                            options the programs were compiled with (null: XLA's own, e.g.
+                            off the CPU) and XLA_FLAGS; the machine
     METHOD_trajectory.png   joint values and torques over time (dashed: the initial guess)
     convergence.png         |grad J| and J - J* per iteration (when several methods ran)
     motion.png, motion.gif  the best method's motion over the initial guess's (stick figures)
@@ -28,9 +29,10 @@ a per-iteration table), print a summary and write into ``--out`` (default ``resu
 Timing: each method's solve program is compiled (or loaded from the cache), then run
 ``--repeats`` times (default 1): "1st solve" in the summary is the time until the first solve
 returned (compilation included), "wall" the best solve's own time (with one run, the program's
-first, its one-time start-up included; ``--repeats 3`` for a warm time). A command compiles for
-a fast start (``--fast-compile``, the default: on a CPU a quarter to a third of the compile time,
-the solve 2-5x slower); ``--optimize`` compiles as the library's ``solve`` does, for timing.
+first, its one-time start-up included). A command compiles for a fast start (``--fast-compile``,
+the default: on a CPU a quarter to a third of the compile time, the solve 2.5-4x slower);
+``--optimize`` compiles as the library's ``solve`` does: ``--optimize --repeats 3`` for a warm
+time of the library's program.
 """
 
 from __future__ import annotations
@@ -288,7 +290,8 @@ def _solve_and_save(label: str, problem, args, info: dict) -> int:
         initial_cost=float(results[best].history.cost[0]), best_method=best, methods=rows,
         files=dict(npz={m: f"{m}.npz" for m in methods},
                    figures={k: os.path.basename(v) for k, v in figures.items()}),
-        xla_options=cache.compiler_options(), machine=machine_info(),
+        xla_options=cache.compiler_options(), xla_flags=os.environ.get("XLA_FLAGS"),
+        machine=machine_info(),
     )
     _write_json(os.path.join(out, "summary.json"), summary)
     print(f"wrote {out}/summary.json and " + ", ".join(f"{m}.npz" for m in methods))
@@ -388,7 +391,8 @@ def _parser() -> argparse.ArgumentParser:
         c.add_argument("--out", default=None, help="output directory (None: results/CASE or results/MODEL)")
         c.add_argument("--no-figures", action="store_true", help="skip the PNG and GIF figures")
         c.add_argument("--repeats", type=int, default=1,
-                       help="timed solves of each compiled program (wall: their best)")
+                       help="timed solves of each compiled program (wall: their best; with "
+                            "--optimize for the library's own program)")
         c.add_argument("--no-cache", action="store_true",
                        help="do not use the persistent compilation cache ($LIE_OPT_CACHE_DIR, else "
                             "~/.cache/lie_opt/jax; LIE_OPT_NO_CACHE=1 turns it off too)")
@@ -397,9 +401,10 @@ def _parser() -> argparse.ArgumentParser:
         level.add_argument("--fast-compile", dest="optimize", action="store_false",
                            default=argparse.SUPPRESS,
                            help="(the default) compile for a fast start: on a CPU, LLVM's "
-                                "optimization level 0 without XLA's while-loop passes "
-                                "(LIE_OPT_FAST_COMPILE=1); a quarter to a third of the compile "
-                                "time, the solve 2-5x slower")
+                                "optimization level 0 without XLA's while-loop passes (what "
+                                "LIE_OPT_FAST_COMPILE=1 gives library code; the command sets it "
+                                "itself); a quarter to a third of the compile time, the solve "
+                                "2.5-4x slower")
         level.add_argument("--optimize", dest="optimize", action="store_true",
                            default=argparse.SUPPRESS,
                            help="compile at XLA's full optimization level (as the library's solve "
@@ -425,6 +430,8 @@ def main(argv=None) -> int:
         raise SystemExit(f"lie-opt: --max-iter must be >= 1, got {args.max_iter}")
     if args.repeats < 1:
         raise SystemExit(f"lie-opt: --repeats must be >= 1, got {args.repeats}")
+    print("compiling for a fast start (--optimize: as the library does, for timing)" if not args.optimize
+          else "compiling at XLA's full optimization level (--optimize)")
     if not args.no_cache:
         from .cache import enable_compilation_cache
 
