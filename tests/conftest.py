@@ -24,7 +24,8 @@ if "LIE_OPT_CACHE_DIR" not in os.environ:
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 # At optimisation level 0 these two passes take a third to a half of a solve program's compile
-# time and leave its run time within 15 % (benchmarks/results/cold_start_cpu/, "While-loop passes").
+# time and leave its run time within 15 % (benchmarks/results/cold_start_cpu/, "While-loop
+# passes at level 0").
 TEST_SKIPPED_HLO_PASSES = ("while-loop-invariant-code-motion", "simplify-while-loops")
 
 if os.environ.get("LIE_OPT_TEST_XLA_OPT") != "1":

@@ -154,7 +154,8 @@ def compiler_options() -> dict | None:
     """The XLA compiler options lie_opt compiles its own programs with on the default backend
     (None where it uses XLA's defaults, e.g. off the CPU or with ``LIE_OPT_XLA_DEFAULTS=1``;
     with ``LIE_OPT_FAST_COMPILE=1`` also LLVM's optimization level 0 without XLA's while-loop
-    simplifier and loop-invariant code motion, for programs that run once). For a solve under your own ``jax.jit``, pass them to it,
+    simplifier and loop-invariant code motion, for programs that run once). For a solve under
+    your own ``jax.jit``, pass them to it,
     ``jax.jit(f, compiler_options=lie_opt.compiler_options())``, to compile as fast."""
     if jax.default_backend() != "cpu" or os.environ.get("LIE_OPT_XLA_DEFAULTS") == "1":
         return None

@@ -430,8 +430,8 @@ def main(argv=None) -> int:
         raise SystemExit(f"lie-opt: --max-iter must be >= 1, got {args.max_iter}")
     if args.repeats < 1:
         raise SystemExit(f"lie-opt: --repeats must be >= 1, got {args.repeats}")
-    print("compiling for a fast start (--optimize: as the library does, for timing)" if not args.optimize
-          else "compiling at XLA's full optimization level (--optimize)")
+    print("compiling at XLA's full optimization level (--optimize)" if args.optimize
+          else "compiling for a fast start (--optimize: as the library does, for timing)")
     if not args.no_cache:
         from .cache import enable_compilation_cache
 
