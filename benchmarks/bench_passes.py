@@ -4,12 +4,18 @@ can be set against the device's FLOP and memory-bandwidth limits.
 
     python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
            [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
-           [--walk auto|loop|scan]
+           [--walk auto|loop|scan] [--chunk K]
 
 Each pass is jit(vmap(pass)) over ``batch`` random states (|q|, |qd|, |qdd| <= 1); time is the
 median of repeated calls after compilation; FLOPs and bytes come from the compiled program's
 ``cost_analysis()`` divided by the batch (XLA's estimate: elementwise ops count one FLOP each,
 bytes are every operand's and result's size, so fused intermediates do not count).
+
+``--chunk K``: each pass also as ``jax.lax.map(pass, states, batch_size=K)`` (vmap over chunks of
+K states, one chunk after another), the two programs timed side by side, their calls
+alternating (min and median of 7 each); the row records both and the largest difference of their
+outputs relative to the largest output. On a CPU, chunks small enough for the cache keep each
+operation's intermediates there instead of in memory.
 """
 
 from __future__ import annotations
@@ -38,6 +44,8 @@ def main(argv=None) -> int:
     ap.add_argument("--store", default=None, help="an export-models folder (machines without mujoco)")
     ap.add_argument("--walk", choices=("auto", "loop", "scan"), default="auto",
                     help="the models' tree_walk (default: each model's own, 'auto')")
+    ap.add_argument("--chunk", type=int, default=None,
+                    help="also time each pass mapped over chunks of this many states")
     args = ap.parse_args(argv)
     jax = common.setup_jax(args.device, args.dtype)
     import jax.numpy as jnp
@@ -80,12 +88,42 @@ def main(argv=None) -> int:
                        compile_s=round(compile_s, 2), time_per_call_s=sec, states_per_s=args.batch / sec,
                        flops_per_state=flops, bytes_per_state=nbytes,
                        achieved_gflops=flops * args.batch / sec / 1e9, achieved_gbytes_s=nbytes * args.batch / sec / 1e9)
+            if args.chunk:
+                row.update(_chunked(jax, fns[quantity], compiled, X, args.chunk))
+                print(f"{name:16s} {quantity:10s} chunks of {args.chunk}: per state "
+                      f"{row['vmap_min_s'] / args.batch * 1e6:.2f} us (vmap) -> "
+                      f"{row['chunked_min_s'] / args.batch * 1e6:.2f} us, compile "
+                      f"{row['chunked_compile_s']:.1f} s, relative difference "
+                      f"{row['chunked_relative_difference']:.1e}", flush=True)
             rows.append(row)
             print(f"{name:16s} {quantity:10s} {args.dtype} B={args.batch}: {args.batch / sec:.3e} states/s, "
                   f"{flops:.3g} FLOP and {nbytes:.3g} B per state -> {row['achieved_gflops']:.1f} GFLOP/s, "
                   f"{row['achieved_gbytes_s']:.1f} GB/s (compile {compile_s:.1f} s)", flush=True)
             common.write_json(args.out, dict(command=" ".join(sys.argv), machine=common.machine(), rows=rows))
     return 0
+
+
+def _chunked(jax, fn, vmapped, X, chunk: int) -> dict:
+    """``fn`` mapped over chunks of ``chunk`` states, compiled and timed side by side with the
+    compiled vmap ``vmapped`` (calls alternating), and the outputs' largest difference."""
+    import numpy as np
+
+    t0 = time.perf_counter()
+    mapped = jax.jit(lambda *a: jax.lax.map(lambda x: fn(*x), a, batch_size=chunk)).lower(*X).compile()
+    compile_s = time.perf_counter() - t0
+    ref, got = (jax.tree.leaves(jax.block_until_ready(c(*X))) for c in (vmapped, mapped))
+    scale = max(float(np.max(np.abs(r))) for r in ref)
+    diff = max(float(np.max(np.abs(np.asarray(r) - np.asarray(g)))) for r, g in zip(ref, got))
+    walls = {"vmap": [], "chunked": []}
+    for _ in range(7):
+        for key, c in (("vmap", vmapped), ("chunked", mapped)):
+            t0 = time.perf_counter()
+            jax.block_until_ready(c(*X))
+            walls[key].append(time.perf_counter() - t0)
+    out = dict(chunk=chunk, chunked_compile_s=round(compile_s, 2), chunked_relative_difference=diff / scale)
+    for key, w in walls.items():
+        out[f"{key}_min_s"], out[f"{key}_median_s"] = min(w), float(np.median(w))
+    return out
 
 
 if __name__ == "__main__":
