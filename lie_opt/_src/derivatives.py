@@ -520,7 +520,7 @@ def inverse_dynamics_contracted_hessian(
     (docs/dynamics.md §6; the contraction of eqs. [57]-[60] that the cost Hessian needs).
 
     ``method="autodiff"``: :func:`lie_opt.autodiff.inverse_dynamics_contracted_hessian_autodiff`,
-    i.e. ``jax.hessian(lambda x: lam @ tau(x))(x)``, which the analytic pass equals.
+    i.e. ``jax.jacfwd(jax.grad(lambda x: lam @ tau(x)))(x)``, which the analytic pass equals.
 
     The analytic pass differentiates phi = lam . tau = sum_j Lam_j . f_j twice: one forward
     first-order pass and one adjoint backward sweep of 6-vectors, O(n^3) flops, O(n^2) memory

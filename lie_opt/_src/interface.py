@@ -78,7 +78,7 @@ class Dynamics(abc.ABC):
     def contracted_hessian(
         self, q: Array, qd: Array, qdd: Array, lam: Array, derivatives: str = "analytic"
     ) -> Array:
-        """lam . d2tau/dx2 (3 nc, 3 nc) for lam (m,); "autodiff" gives ``jax.hessian``."""
+        """lam . d2tau/dx2 (3 nc, 3 nc) for lam (m,); "autodiff" gives ``jax.jacfwd(jax.grad(lam . tau))``."""
 
     def torques_jacobian_and_hessian(
         self,
