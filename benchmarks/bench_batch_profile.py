@@ -56,7 +56,7 @@ def main(argv=None) -> int:
             starts, goals = np.random.default_rng(1000 + B).uniform(-lim, lim, (2, B, n))
             starts[: args.nan_starts] = np.nan
             call = lambda: lie_opt.solve_batch(prob, starts, goals, method=args.method, max_iter=args.max_iter,
-                                               gtol=gtol)
+                                               gtol=gtol, slots=None)  # the vmapped batch
             t_solve = common.time_fn(call, repeats=3, budget_s=30.0, min_repeat_s=0.0)["run"]["median"]
             res = call()
             iters = int(np.max(np.asarray(res.iterations)))

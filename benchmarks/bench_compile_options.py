@@ -63,7 +63,8 @@ def measure(case: str, repeats: int, options_first: bool, extra: dict | None = N
         rng = np.random.default_rng(0)
         args = tuple(np.asarray(x) + rng.uniform(-0.05, 0.05, (batch, p.num_coordinates))
                      for x in (cs["start"], cs["goal"]))
-        solve = lambda s, g: lie_opt.solve_batch(p, s, g, method="newton", matmul_precision=None)
+        solve = lambda s, g: lie_opt.solve_batch(p, s, g, method="newton", matmul_precision=None,
+                                                 slots=None)  # the vmapped batch
     with jax.default_matmul_precision("float32"):
         lowered = jax.jit(solve).trace(*args).lower()
     variants = _variants(extra, base)

@@ -1,5 +1,6 @@
-"""solve_batch: 256 random start/goal pairs of the two-link arm in one vmapped Newton solve,
-then the same pairs in a pool of 16 solver slots.
+"""solve_batch: 256 random start/goal pairs of the two-link arm in one vmapped Newton solve
+(``slots=None``), then the same pairs in a pool of 16 solver slots (``slots=16``, what the
+default ``slots="auto"`` runs on a CPU).
 
 Each member has its own status and iteration count; one failing member never spoils the batch.
 Run: python examples/batch_solve.py
@@ -28,12 +29,12 @@ goals = rng.uniform(-np.pi, np.pi, (B, 2))  # at rest, t = 1 s
 
 t0 = time.perf_counter()
 batch = jax.block_until_ready(
-    lie_opt.solve_batch(problem, starts, goals, method="newton", max_iter=MAX_ITER)
+    lie_opt.solve_batch(problem, starts, goals, method="newton", max_iter=MAX_ITER, slots=None)
 )
 first_s = time.perf_counter() - t0
 t0 = time.perf_counter()
 batch = jax.block_until_ready(
-    lie_opt.solve_batch(problem, starts, goals, method="newton", max_iter=MAX_ITER)
+    lie_opt.solve_batch(problem, starts, goals, method="newton", max_iter=MAX_ITER, slots=None)
 )
 run_s = time.perf_counter() - t0
 

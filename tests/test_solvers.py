@@ -180,7 +180,7 @@ def test_a_bfgs_pool_gives_every_member_its_own_solve(lift):
     starts, goals = rng.uniform(-2, 2, (2, 7, 2))
     starts[3] = np.nan
     kw = dict(method="bfgs", max_iter=80)
-    batch = lie_opt.solve_batch(lift, starts, goals, **kw)
+    batch = lie_opt.solve_batch(lift, starts, goals, slots=None, **kw)
     pool = lie_opt.solve_batch(lift, starts, goals, slots=2, **kw)
     np.testing.assert_array_equal(np.asarray(pool.status), np.asarray(batch.status))
     np.testing.assert_array_equal(np.asarray(pool.iterations), np.asarray(batch.iterations))
@@ -453,14 +453,14 @@ def test_bad_members_do_not_spoil_a_batch(lift):
     B = 256
     starts = rng.uniform(-PI, PI, (B, 2))
     goals = rng.uniform(-PI, PI, (B, 2))
-    clean = lie_opt.solve_batch(lift, starts, goals, max_iter=30)
+    clean = lie_opt.solve_batch(lift, starts, goals, max_iter=30, slots=None)
     bad = rng.choice(B, B // 10, replace=False)
     starts_bad, goals_bad = starts.copy(), goals.copy()
     durations = np.full(B, float(lift.duration))
     starts_bad[bad[::3]] = np.nan
     goals_bad[bad[1::3]] = 1e4
     durations[bad[2::3]] = -1.0
-    dirty = lie_opt.solve_batch(lift, starts_bad, goals_bad, durations, max_iter=30)
+    dirty = lie_opt.solve_batch(lift, starts_bad, goals_bad, durations, max_iter=30, slots=None)
     st = np.asarray(dirty.status)
     assert np.all(st[bad[::3]] == Status.NON_FINITE)
     assert np.all(np.isfinite(np.asarray(dirty.cost)[bad[1::3]]))
@@ -472,6 +472,18 @@ def test_bad_members_do_not_spoil_a_batch(lift):
     np.testing.assert_array_equal(np.asarray(dirty.iterations)[good],
                                   np.asarray(clean.iterations)[good])
     _assert_pool_equals_batch(lift, starts_bad, goals_bad, durations, dirty, max_iter=30)
+
+
+def test_the_default_on_a_cpu_is_a_pool_of_16_slots(lift):
+    """slots="auto" (the default) on a CPU runs a batch larger than 16 members as the program of
+    slots=16, not the vmapped one (a batch of at most 16 is vmapped either way)."""
+    def program(**kw):
+        solve = lambda s, g: lie_opt.solve_batch(lift, s, g, max_iter=3, **kw).cost
+        return str(jax.make_jaxpr(solve)(np.zeros((17, 2)), np.ones((17, 2))))
+
+    default = program()
+    assert default == program(slots=16)
+    assert default != program(slots=None)
 
 
 def _assert_pool_equals_batch(problem, starts, goals, durations, batch, max_iter):

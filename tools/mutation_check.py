@@ -85,6 +85,11 @@ MUTATIONS: dict[str, Mutation] = {
         "return _select(s.status == Status.RUNNING, m.advance(member(jnp.minimum(i, B - 1)), s), s)",
         "return m.advance(member(jnp.minimum(i, B - 1)), s)",
         (T + "test_solvers.py::test_bad_members_do_not_spoil_a_batch",)),
+    "default_slots_vmapped": Mutation(  # slots="auto" never pools on a CPU
+        S + "solvers.py",
+        'return CPU_SLOTS if platform == "cpu" and per_device > CPU_SLOTS else None',
+        "return None",
+        (T + "test_solvers.py::test_the_default_on_a_cpu_is_a_pool_of_16_slots",)),
     "pool_tangent_of_another_member": Mutation(  # the pool's derivative uses the wrong start
         S + "solvers.py",
         "dtheta, dcost = jax.vmap(one)(out[0], out[3], starts, goals, durations, *tangents[1:4])",

@@ -535,13 +535,34 @@ def print_history(result: Result) -> None:
         print(f"{i:5d}  {h.cost[i]:16.10e}  {h.grad_norm[i]:11.4e}  {h.step[i]:11.4e}")
 
 
-def _check_slots(slots) -> int | None:
-    """``slots`` as an int >= 1 (or None); anything else raises naming it."""
-    if slots is None:
-        return None
+# solve_batch's pool width on a CPU (slots="auto"): the fastest of 4-64 measured there, 2-3x
+# the vmapped batch's rate from B = 64 (benchmarks/results/pool_cpu/).
+CPU_SLOTS = 16
+
+
+def _check_slots(slots) -> int | str | None:
+    """``slots`` as "auto", None or an int >= 1; anything else raises naming it."""
+    if slots is None or (isinstance(slots, str) and slots == "auto"):
+        return slots
     if isinstance(slots, bool) or not isinstance(slots, (int, np.integer)) or slots < 1:
-        raise ValueError(f"slots: expected None or an int >= 1, got {slots!r}")
+        raise ValueError(f"slots: expected 'auto', None or an int >= 1, got {slots!r}")
     return int(slots)
+
+
+def _default_platform() -> str:
+    """The platform of JAX's default device (``jax.default_device`` included)."""
+    device = jax.config.jax_default_device
+    if device is None:
+        return jax.default_backend()
+    return device if isinstance(device, str) else device.platform
+
+
+def _resolved_slots(slots: int | str | None, platform: str, per_device: int) -> int | None:
+    """``slots="auto"``: :data:`CPU_SLOTS` on a CPU where a device's share of the batch is
+    larger, else None (the vmapped batch); other values as they are."""
+    if slots != "auto":
+        return slots
+    return CPU_SLOTS if platform == "cpu" and per_device > CPU_SLOTS else None
 
 
 def _check_args(method, derivatives, hessian, max_iter, gtol, atol, max_ls) -> tuple[int, int]:
@@ -670,7 +691,7 @@ def solve_batch(
     atol: float = 0.0,
     max_linesearch_steps: int = 40,
     devices: None | str | Mesh = None,
-    slots: int | None = None,
+    slots: int | str | None = "auto",
     matmul_precision: str | None = "float32",
 ) -> Result:
     """Solve one problem per (start, goal[, duration]) in one compiled call; no Python loop.
@@ -689,13 +710,14 @@ def solve_batch(
     optimization.md §7) every process calls solve_batch eagerly with the same full inputs and
     gets the whole batch back as ordinary arrays.
 
-    slots: None (the default) solves all members side by side, each pass of the vmapped loop
-    costing the whole batch until its slowest member stops; an int W < B runs a pool of W
-    solver slots instead, a slot taking the next member as soon as its own stops, so the work is
-    the members' iterations summed rather than B times the most any member needs (each
-    member's own iterates; on a mesh, W slots per device). Worth it where iteration counts vary
-    and B is well above the batch size at which the device is busy (docs/optimization.md §5);
-    W >= B is the vmapped batch.
+    slots: an int W < B runs a pool of W solver slots, a slot taking the next member as soon as
+    its own stops, so the work is the members' iterations summed rather than B times the most
+    any member needs (each member's own iterates; on a mesh, W slots per device); worth it
+    where iteration counts vary and B is well above the batch size at which the device is busy
+    (docs/optimization.md §5). None (or W >= B) solves all members side by side, each pass of
+    the vmapped loop costing the whole batch until its slowest member stops. "auto" (the
+    default): a pool of ``CPU_SLOTS`` (16) slots on a CPU where a device's share of the batch is
+    larger, the vmapped batch elsewhere.
     As between batches of different sizes, a member whose iterates are sensitive to rounding
     (an indefinite Hessian early on) may take another path: batched products sum in an order
     that depends on the batch's width.
@@ -713,8 +735,8 @@ def solve_batch(
     durations = jnp.asarray(durations, float)
     if durations.shape != (B,):
         raise ValueError(f"durations: expected shape ({B},), got {durations.shape}")
-    args = (method, derivatives, hessian, max_iter, gtol, atol, max_ls, slots)
     if devices is None:
+        slots = _resolved_slots(slots, _default_platform(), B)
         with _precision(matmul_precision):
             *out, history = _batched_arrays(
                 problem, starts, goals, durations, gtol, atol, method=method,
@@ -724,6 +746,8 @@ def solve_batch(
     mesh = _mesh(devices)
     k = mesh.devices.size
     pad = (-B) % k
+    slots = _resolved_slots(slots, mesh.devices.flat[0].platform, (B + pad) // k)
+    args = (method, derivatives, hessian, max_iter, gtol, atol, max_ls, slots)
     padded = [jnp.concatenate([a, jnp.repeat(a[:1], pad, 0)]) for a in (starts, goals, durations)]
     split = PartitionSpec(mesh.axis_names[0])
     with _precision(matmul_precision):
