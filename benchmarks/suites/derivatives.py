@@ -43,7 +43,7 @@ def variants(model) -> dict:
         ("contracted", "analytic"): lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_contracted_hessian(
             model, q, qd, qdd, lam),
         ("contracted", "jax.hessian(lam . tau)"): lambda q, qd, qdd, lam:
-            autodiff.inverse_dynamics_contracted_hessian_autodiff(model, q, qd, qdd, lam),
+            jax.hessian(lambda x: lam @ tau(x))(cat(q, qd, qdd)),
     }
 
 
