@@ -2,7 +2,10 @@
 
     python benchmarks/bench_derivatives.py [--quick] [--ns 2 7 14 28] [--batch B] [--repeats R]
         [--model random|planar] [--max-loop-autodiff N] [--max-autodiff-tensor N] [--no-pinocchio]
-        [--out benchmarks/results/derivatives_cpu.json]
+        [--chunk K] [--robots panda ...] [--out benchmarks/results/derivatives_cpu.json]
+
+``--chunk K``: the analytic passes also mapped over chunks of K states; ``--robots``: robots of
+``lie_opt.robots`` after the chains (rigid; Pinocchio's model from the same URDF).
 
 Settings start from the full preset's derivatives block (--quick: the quick preset's); CPU,
 float64. The same as ``python -m benchmarks run --only derivatives --set derivatives.KEY=...``.
@@ -24,8 +27,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="start from the quick preset")
     ap.add_argument("--ns", "--sizes", type=int, nargs="+", help="chain sizes n")
     for key, typ in (("batch", int), ("repeats", int), ("model", str), ("second_budget", float),
-                     ("max_loop_autodiff", int), ("max_autodiff_tensor", int)):
+                     ("max_loop_autodiff", int), ("max_autodiff_tensor", int), ("chunk", int)):
         ap.add_argument("--" + key.replace("_", "-"), dest=key, type=typ)
+    ap.add_argument("--robots", nargs="+", help="robots of lie_opt.robots measured after the chains")
     ap.add_argument("--no-pinocchio", dest="pinocchio", action="store_false", default=None)
     ap.add_argument("--out", type=Path, default=common.REPO / "benchmarks/results/derivatives_cpu.json")
     args = vars(ap.parse_args(argv))

@@ -42,15 +42,14 @@ def _fastest(recs, **match):
 # ------------------------------------------------------------------------------ tables
 def derivatives_table(d) -> list[str]:
     recs, cfg = d["records"], d.get("config", {})
-    ns = sorted({r["n"] for r in recs if r.get("n")})
-    pick = lambda q, m, n: _fastest(recs, quantity=q, method=m, n=n, impl="lie_opt")
     rows, compile_, memory = [], [], []
-    for n in ns:
-        row = [n, fmt_s(_med(pick("id", "analytic", n)))]
+    for model, n, label in _models(recs):
+        pick = lambda q, m, n: _fastest(recs, quantity=q, method=m, n=n, model=model, impl="lie_opt")
+        row = [label, fmt_s(_med(pick("id", "analytic", n)))]
         for q in ("first", "second", "contracted"):
             a, b = _med(pick(q, "analytic", n)), _med(pick(q, "autodiff", n))
             row += [fmt_s(a), fmt_s(b), _ratio(b, a)]
-        rows.append(row + [fmt_s(_med(_fastest(recs, quantity="first", impl="pinocchio", n=n)))])
+        rows.append(row + [fmt_s(_med(_fastest(recs, quantity="first", impl="pinocchio", n=n, model=model)))])
         a, b = pick("contracted", "analytic", n), pick("contracted", "autodiff", n)
         if a and b and a.get("compile_s") and b.get("compile_s"):
             compile_.append(f"n={n}: {a['compile_s']:.1f} s / {b['compile_s']:.1f} s")
@@ -71,7 +70,44 @@ def derivatives_table(d) -> list[str]:
     if memory:
         out += ["Peak memory per state (XLA buffer assignment: arguments + outputs + temporaries, divided by "
                 "the batch), analytic / autodiff: " + "; ".join(memory) + ".", ""]
-    return out
+    return out + pinocchio_table(d)
+
+
+def _models(recs) -> list[tuple[str, int, str]]:
+    """(model, n, row label) of a derivatives run's models in their order: n for a chain, else
+    the model's name and n."""
+    out = {}
+    for r in recs:
+        if r.get("n") and r.get("model") and r["model"] not in out:
+            chain = r["model"].endswith(f"_chain_{r['n']}")
+            out[r["model"]] = (r["model"], r["n"], r["n"] if chain else f"{r['model']} (n = {r['n']})")
+    return list(out.values())
+
+
+def pinocchio_table(d) -> list[str]:
+    """lie_opt's analytic passes (vmapped; in chunks where the run has them) against Pinocchio's
+    C++ loop, per state; "-" where a row was not measured."""
+    recs = d["records"]
+    rows = []
+    for model, n, label in _models(recs):
+        get = lambda **m: _med(_fastest(recs, n=n, model=model, **m))
+        cpp = lambda api: get(impl="pinocchio", method="C++ loop", api=f"pinocchio::{api}")
+        row = [label]
+        for q, api in (("id", "rnea"), ("first", "computeRNEADerivatives"), ("contracted", None)):
+            a, c = get(impl="lie_opt", quantity=q, method="analytic"), get(impl="lie_opt", quantity=q, method="analytic, chunked")
+            p = cpp(api or "ComputeRNEASecondOrderDerivatives")
+            best = min((x for x in (a, c) if x is not None), default=None)
+            row += [fmt_s(a), fmt_s(c), fmt_s(p), _ratio(best, p)]
+        rows.append(row)
+    if not any(r[3] != "-" for r in rows):
+        return []
+    return _table("lie_opt against Pinocchio's C++ (per state)",
+                  ["model", "ID vmap", "ID chunks", "Pinocchio rnea", "ratio", "first vmap", "first chunks",
+                   "Pinocchio computeRNEADerivatives", "ratio", "contracted vmap", "contracted chunks",
+                   "Pinocchio ComputeRNEASecondOrderDerivatives (full tensor)", "ratio"], rows,
+                  "lie_opt: jit(vmap) over the batch, and mapped over chunks of states (jax.lax.map "
+                  "batch_size) where the run has them; Pinocchio: a C++ loop over the same states. "
+                  "ratio = lie_opt's faster form / Pinocchio (below 1: lie_opt is faster).")
 
 
 def closed_table(c) -> list[str]:

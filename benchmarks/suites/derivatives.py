@@ -8,6 +8,12 @@ unrolled (up to n = ``max_loop_autodiff``) and as lax.scan. Pinocchio's rnea and
 computeRNEADerivatives are timed per state in a Python loop ("C++, Python loop"), and with
 ComputeRNEASecondOrderDerivatives (the full tensors) in a C++ loop over the same states
 ("C++ loop", ``benchmarks/pinocchio_cpp.py``; skipped with a note where it cannot be built).
+
+``chunk`` K (optional): the analytic inverse dynamics, first derivatives and contracted Hessian
+also mapped over chunks of K states (``jax.lax.map(..., batch_size=K)``, method "analytic,
+chunked"), each checked against the vmapped pass. ``robots`` (optional): robots of
+``lie_opt.robots`` measured the same way after the chains, rigid (joint damping, armature and
+springs zeroed, which Pinocchio's rnea does not model), Pinocchio's model from the same URDF.
 """
 
 from __future__ import annotations
@@ -47,23 +53,33 @@ def variants(model) -> dict:
     }
 
 
-def pinocchio_rows(ctx, xml: str, Q, QD, QDD, ref: dict, repeats: int, **fields) -> None:
-    """Record pin.rnea and pin.computeRNEADerivatives per call, looped over the states Q, QD, QDD
-    (model from pin.buildModelFromMJCF), checked against lie_opt's ``ref["id"|"first"]``."""
+def _pinocchio_model(pin, ctx, xml: str | None = None, urdf: str | None = None):
+    """Pinocchio's model from an MJCF string or a URDF file (None, with a note, if it fails)."""
     import tempfile
 
+    try:
+        if urdf is not None:
+            return pin.buildModelFromUrdf(urdf)
+        with tempfile.NamedTemporaryFile("w", suffix=".xml") as fh:
+            fh.write(xml)
+            fh.flush()
+            pm = pin.buildModelFromMJCF(fh.name)
+        return pm[0] if isinstance(pm, tuple) else pm
+    except Exception as e:  # noqa: BLE001 - Pinocchio's MJCF parser is partial
+        return ctx.note(f"Pinocchio's model builder failed ({type(e).__name__}: {e}): skipped")
+
+
+def pinocchio_rows(ctx, source: dict, Q, QD, QDD, ref: dict, repeats: int, **fields) -> None:
+    """Record pin.rnea and pin.computeRNEADerivatives per call, looped over the states Q, QD, QDD
+    (model from ``source``: {"xml": MJCF string} or {"urdf": path}), checked against lie_opt's
+    ``ref["id"|"first"]``."""
     try:
         import pinocchio as pin
     except ImportError:
         return ctx.note("pinocchio is not installed (pip install pin): Pinocchio rows skipped")
-    with tempfile.NamedTemporaryFile("w", suffix=".xml") as fh:
-        fh.write(xml)
-        fh.flush()
-        try:
-            pm = pin.buildModelFromMJCF(fh.name)
-        except Exception as e:  # noqa: BLE001 - Pinocchio's MJCF parser is partial
-            return ctx.note(f"pin.buildModelFromMJCF failed ({type(e).__name__}: {e}): skipped")
-    pm = pm[0] if isinstance(pm, tuple) else pm
+    pm = _pinocchio_model(pin, ctx, **source)
+    if pm is None:
+        return None
     pd, n = pm.createData(), Q.shape[1]
     if pm.nv != n:
         return ctx.note(f"Pinocchio's model has nv = {pm.nv}, not {n}: skipped")
@@ -97,12 +113,29 @@ def pinocchio_rows(ctx, xml: str, Q, QD, QDD, ref: dict, repeats: int, **fields)
         ctx.log(f"  n={n:3d} pinocchio C++ loop {api}: {fmt_s(t['run']['median'])} per state")
 
 
+def _targets(cfg: dict, ctx):
+    """(name, model, Pinocchio source) of every chain size, then of every robot in ``robots``."""
+    for n in cfg["ns"]:
+        name = f"{cfg['model']}_chain_{n}"
+        yield name, ctx.store.get(name), dict(xml=xml_of(name))
+    for name in cfg.get("robots", ()):
+        model = lie_opt.robots.load(name)
+        zero = lambda a: 0 * a
+        rigid = model.replace(damping=zero(model.damping), armature=zero(model.armature),
+                              stiffness=zero(model.stiffness))
+        yield name, rigid, dict(urdf=str(lie_opt.robots.path(name)))
+
+
+def _chunked(fn, K: int):
+    """``fn`` (one state) mapped over chunks of K states of its batched arguments."""
+    return jax.jit(lambda *a: jax.lax.map(lambda x: fn(*x), a, batch_size=K))
+
+
 def run(cfg: dict, ctx) -> dict:
     floor = time_fn(jax.jit(lambda x: x + 1.0), jnp.ones(3), repeats=cfg["repeats"])
     ctx.record("dispatch_floor", floor, impl="jax", method="-", quantity="dispatch_floor", n=0, batch=1)
-    for n in cfg["ns"]:
-        name = f"{cfg['model']}_chain_{n}"
-        model = ctx.store.get(name)
+    for name, model, source in _targets(cfg, ctx):
+        n = model.n
         fns = {walk: variants(model.replace(tree_walk=walk)) for walk in ("auto", "loop", "scan")}
         ref = {}  # analytic outputs at the first 8 states, which autodiff is checked against
         for quantity, variant in fns["auto"]:  # each quantity's analytic pass comes first
@@ -125,9 +158,19 @@ def run(cfg: dict, ctx) -> dict:
                            quantity=quantity, variant=variant, walk=walk, n=n, batch=B, model=name, **check)
                 ctx.log(f"  n={n:3d} {quantity:10s} {variant:24s} {walk:4s} vmap {B:5d}: compile "
                         f"{t['compile_s']:.2f} s, {fmt_s(t['run']['median'] / B)} per state")
+            K = cfg.get("chunk")
+            if K and method == "analytic" and quantity in ("id", "first", "contracted"):
+                f = _chunked(fns["auto"][quantity, variant], K)
+                t = time_fn(f, *args, repeats=cfg["repeats"])
+                check = rel_err(np.asarray(f(*args)[:8]), ref[quantity])
+                ctx.record(f"{quantity}/{variant}/chunk{K}/n{n}", t, items=B, impl="lie_opt",
+                           method="analytic, chunked", quantity=quantity, variant=variant, walk="auto",
+                           chunk=K, n=n, batch=B, model=name, check_rel_err_vs_analytic=check)
+                ctx.log(f"  n={n:3d} {quantity:10s} {variant:24s} chunks of {K} over {B:5d}: compile "
+                        f"{t['compile_s']:.2f} s, {fmt_s(t['run']['median'] / B)} per state")
         if cfg["pinocchio"]:
             Q, QD, QDD, _ = states(n, cfg["batch"], seed=n)
-            pinocchio_rows(ctx, xml_of(name), Q, QD, QDD, ref, cfg["repeats"], model=name)
+            pinocchio_rows(ctx, source, Q, QD, QDD, ref, cfg["repeats"], model=name)
     return dict(what="jit(vmap(f)) over `batch` states, per state = call / batch; Pinocchio: a "
                 "Python loop over the states, per call")
 
