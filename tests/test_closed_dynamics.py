@@ -220,22 +220,26 @@ def test_rower_torques_balance_virtual_work_with_minimum_weighted_norm(weighted)
 
 # ------------------------------------------------------------------ torque derivatives
 def _derivative_checks(dyn, h=1e-6):
-    """One jit: analytic and autodiff derivatives, and the central-difference evaluations."""
+    """Analytic and autodiff derivatives, and the central-difference evaluations, as separate
+    programs (XLA compiles them faster apart than as one); the analytic torques and Jacobian at
+    x are the last of the central-difference evaluations."""
     na = dyn.num_coordinates
     split = lambda x: (x[:na], x[na:2 * na], x[2 * na:])
     E = h * jnp.eye(3 * na)
+    analytic = jax.jit(jax.vmap(lambda y: dyn.torques_and_jacobian(*split(y), "analytic")))
+    effort = jax.jit(jax.vmap(lambda y: dyn.effort(*split(y))))
+    autodiff = jax.jit(lambda x: dyn.torques_and_jacobian(*split(x), "autodiff"))
+    hessian = jax.jit(lambda x, lam, method: dyn.contracted_hessian(*split(x), lam, method),
+                      static_argnums=2)
 
     def one(x, lam):
-        tau, D = dyn.torques_and_jacobian(*split(x), "analytic")
-        tau2, D2 = dyn.torques_and_jacobian(*split(x), "autodiff")
-        H = dyn.contracted_hessian(*split(x), lam, "analytic")
-        H2 = dyn.contracted_hessian(*split(x), lam, "autodiff")
         X = jnp.concatenate([x + E, x - E, x[None]])
-        tP, DP = jax.vmap(lambda y: dyn.torques_and_jacobian(*split(y), "analytic"))(X)
-        eff = jax.vmap(lambda y: dyn.effort(*split(y)))(X)
-        return tau, tau2, D, D2, H, H2, tP, DP, eff
+        tP, DP = analytic(X)
+        tau2, D2 = autodiff(x)
+        return (tP[-1], tau2, DP[-1], D2, hessian(x, lam, "analytic"), hessian(x, lam, "autodiff"),
+                tP, DP, effort(X))
 
-    return jax.jit(one)
+    return one
 
 
 @pytest.mark.parametrize("case", ["arm", "four_bar_redundant", "rower"])
