@@ -40,26 +40,27 @@ def _fastest(recs, **match):
 
 
 # ------------------------------------------------------------------------------ tables
-def derivatives_table(d) -> list[str]:
+def derivatives_table(d: dict) -> list[str]:
     recs, cfg = d["records"], d.get("config", {})
     rows, compile_, memory = [], [], []
     for model, n, label in _models(recs):
-        pick = lambda q, m, n: _fastest(recs, quantity=q, method=m, n=n, model=model, impl="lie_opt")
+        pick = lambda q, m, n: _fastest(recs, quantity=q, method=m, n=n, impl="lie_opt", **_match(model))
         row = [label, fmt_s(_med(pick("id", "analytic", n)))]
         for q in ("first", "second", "contracted"):
             a, b = _med(pick(q, "analytic", n)), _med(pick(q, "autodiff", n))
             row += [fmt_s(a), fmt_s(b), _ratio(b, a)]
-        rows.append(row + [fmt_s(_med(_fastest(recs, quantity="first", impl="pinocchio", n=n, model=model)))])
+        rows.append(row + [fmt_s(_med(_fastest(recs, quantity="first", impl="pinocchio", n=n, **_match(model))))])
         a, b = pick("contracted", "analytic", n), pick("contracted", "autodiff", n)
         if a and b and a.get("compile_s") and b.get("compile_s"):
-            compile_.append(f"n={n}: {a['compile_s']:.1f} s / {b['compile_s']:.1f} s")
+            compile_.append(f"{_label(label)}: {a['compile_s']:.1f} s / {b['compile_s']:.1f} s")
         per = lambda r: r and r.get("memory") and r["memory"]["peak_bytes"] / r["batch"]
         cells = [f"{q} {_bytes(per(pick(q, 'analytic', n)))} / {_bytes(per(pick(q, 'autodiff', n)))}"
                  for q in ("first", "second", "contracted") if per(pick(q, "analytic", n)) and per(pick(q, "autodiff", n))]
-        memory += [f"n={n}: " + ", ".join(cells)] if cells else []
+        memory += [f"{_label(label)}: " + ", ".join(cells)] if cells else []
     floor = next((r for r in recs if r.get("quantity") == "dispatch_floor"), None)
     model = cfg.get("model") or (cfg.get("delegate") or {}).get("model", "random")
-    out = _table(f"Derivatives per state ({model} chains)",
+    robots = ", ".join(cfg.get("robots") or ())
+    out = _table(f"Derivatives per state ({model} chains{', ' + robots if robots else ''})",
                  ["n", "ID", "first analytic", "first autodiff", "ratio", "second analytic", "second autodiff",
                   "ratio", "contracted analytic", "contracted autodiff", "ratio", "Pinocchio first (C++)"], rows,
                  "jit(vmap) over a batch of states, time per state (median); autodiff = the fastest of its "
@@ -73,24 +74,38 @@ def derivatives_table(d) -> list[str]:
     return out + pinocchio_table(d)
 
 
-def _models(recs) -> list[tuple[str, int, str]]:
+def _models(recs: list[dict]) -> list[tuple[str | None, int, int | str]]:
     """(model, n, row label) of a derivatives run's models in their order: n for a chain, else
-    the model's name and n."""
-    out = {}
+    the model's name and n; records without a model name (older runs) are keyed by n alone."""
+    out: dict = {}
     for r in recs:
-        if r.get("n") and r.get("model") and r["model"] not in out:
-            chain = r["model"].endswith(f"_chain_{r['n']}")
-            out[r["model"]] = (r["model"], r["n"], r["n"] if chain else f"{r['model']} (n = {r['n']})")
+        if not r.get("n"):
+            continue
+        model = r.get("model")
+        key = model if model is not None else r["n"]
+        if key not in out:
+            chain = model is None or model.endswith(f"_chain_{r['n']}")
+            out[key] = (model, r["n"], r["n"] if chain else f"{model} (n = {r['n']})")
     return list(out.values())
 
 
-def pinocchio_table(d) -> list[str]:
+def _label(label: int | str) -> str:
+    """``n=7`` for a chain's row label, the label itself for a named model."""
+    return f"n={label}" if isinstance(label, int) else str(label)
+
+
+def _match(model: str | None) -> dict:
+    """The record fields that select ``model`` (none for records without a model name)."""
+    return {} if model is None else dict(model=model)
+
+
+def pinocchio_table(d: dict) -> list[str]:
     """lie_opt's analytic passes (vmapped; in chunks where the run has them) against Pinocchio's
     C++ loop, per state; "-" where a row was not measured."""
     recs = d["records"]
     rows = []
     for model, n, label in _models(recs):
-        get = lambda **m: _med(_fastest(recs, n=n, model=model, **m))
+        get = lambda **m: _med(_fastest(recs, n=n, **_match(model), **m))
         cpp = lambda api: get(impl="pinocchio", method="C++ loop", api=f"pinocchio::{api}")
         row = [label]
         for q, api in (("id", "rnea"), ("first", "computeRNEADerivatives"), ("contracted", None)):

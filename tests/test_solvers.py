@@ -415,6 +415,8 @@ def test_optimized_torques_replayed_in_mujoco_reproduce_the_motion(two_link_xml,
 # ------------------------------------------------------------------ batches
 @pytest.mark.parametrize("B", [128, pytest.param(1024, marks=pytest.mark.slow)])
 def test_batch_of_two_link_pairs_matches_solo_solves(lift, B):
+    """The default batch (on a CPU, a pool of 16 slots) against solo solves; the vmapped batch and
+    pools are compared in _assert_pool_equals_batch."""
     rng = np.random.default_rng(4)
     starts = rng.uniform(-PI, PI, (B, 2))
     goals = rng.uniform(-PI, PI, (B, 2))
@@ -475,15 +477,19 @@ def test_bad_members_do_not_spoil_a_batch(lift):
 
 
 def test_the_default_on_a_cpu_is_a_pool_of_16_slots(lift):
-    """slots="auto" (the default) on a CPU runs a batch larger than 16 members as the program of
-    slots=16, not the vmapped one (a batch of at most 16 is vmapped either way)."""
-    def program(**kw):
+    """slots="auto" (the default) on a CPU runs a batch of 64 members or more as the program of
+    slots=16, a smaller one as the vmapped program; the CPU is the default device here either
+    as a platform name or as a device (jax.default_device)."""
+    def program(B, **kw):
         solve = lambda s, g: lie_opt.solve_batch(lift, s, g, max_iter=3, **kw).cost
-        return str(jax.make_jaxpr(solve)(np.zeros((17, 2)), np.ones((17, 2))))
+        return str(jax.make_jaxpr(solve)(np.zeros((B, 2)), np.ones((B, 2))))
 
-    default = program()
-    assert default == program(slots=16)
-    assert default != program(slots=None)
+    with jax.default_device("cpu"):
+        default = program(64)
+        assert default == program(64, slots=16)
+        assert default != program(64, slots=None)
+    with jax.default_device(jax.devices("cpu")[0]):
+        assert program(63) == program(63, slots=None)
 
 
 def _assert_pool_equals_batch(problem, starts, goals, durations, batch, max_iter):
@@ -536,9 +542,10 @@ SHARDING_SCRIPT = textwrap.dedent(
     B = 38  # not a multiple of 4: exercises the padding
     starts, goals = rng.uniform(-3, 3, (2, B, 2))
     starts[5] = np.nan  # a failed member stays failed, in its place
-    ref = lie_opt.solve_batch(p, starts, goals, max_iter=40)
-    for devices in ("all", Mesh(np.array(jax.devices()[:2]), ("b",))):
-        sh = lie_opt.solve_batch(p, starts, goals, max_iter=40, devices=devices)
+    ref = lie_opt.solve_batch(p, starts, goals, max_iter=40, slots=None)  # vmapped
+    mesh2 = Mesh(np.array(jax.devices()[:2]), ("b",))
+    for devices in ("all", mesh2):
+        sh = lie_opt.solve_batch(p, starts, goals, max_iter=40, devices=devices, slots=None)
         assert sh.params.shape == ref.params.shape
         np.testing.assert_array_equal(np.asarray(sh.status), np.asarray(ref.status))
         np.testing.assert_allclose(np.asarray(sh.params), np.asarray(ref.params), rtol=1e-9, atol=1e-9)
@@ -551,6 +558,15 @@ SHARDING_SCRIPT = textwrap.dedent(
     np.testing.assert_array_equal(np.asarray(pool.status), np.asarray(ref.status))
     np.testing.assert_allclose(np.asarray(pool.params), np.asarray(ref.params), rtol=1e-9, atol=1e-9)
     assert int(ref.status[5]) == int(lie_opt.Status.NON_FINITE)
+
+    # slots="auto" counts each device's share: 130 members are 65 a device on two devices (a
+    # pool of 16 slots each), 33 a device on four (vmapped)
+    def program(devices, **kw):
+        solve = lambda s, g: lie_opt.solve_batch(p, s, g, max_iter=3, devices=devices, **kw).cost
+        return str(jax.make_jaxpr(solve)(np.zeros((130, 2)), np.ones((130, 2))))
+
+    assert program(mesh2) == program(mesh2, slots=16) != program(mesh2, slots=None)
+    assert program("all") == program("all", slots=None)
     print("SHARDED_OK")
     """
 )
@@ -558,8 +574,9 @@ SHARDING_SCRIPT = textwrap.dedent(
 
 def test_sharded_batch_equals_unsharded_on_four_cpu_devices():
     """solve_batch on 4 CPU devices simulated in a fresh process: the sharded batch (padded to a
-    multiple of 4) equals the unsharded one, in the caller's order. The process keeps the
-    suite's compiler flags (conftest.py)."""
+    multiple of 4) equals the unsharded one, in the caller's order, vmapped and in pools; the
+    default slots follow each device's share of the batch. The process keeps the suite's
+    compiler flags (conftest.py)."""
     flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
     out = _python(SHARDING_SCRIPT, flags.strip())
     assert out.returncode == 0 and "SHARDED_OK" in out.stdout, out.stderr[-3000:]

@@ -87,9 +87,14 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_solvers.py::test_bad_members_do_not_spoil_a_batch",)),
     "default_slots_vmapped": Mutation(  # slots="auto" never pools on a CPU
         S + "solvers.py",
-        'return CPU_SLOTS if platform == "cpu" and per_device > CPU_SLOTS else None',
+        'return CPU_SLOTS if platform == "cpu" and per_device >= CPU_POOL_FROM else None',
         "return None",
         (T + "test_solvers.py::test_the_default_on_a_cpu_is_a_pool_of_16_slots",)),
+    "default_slots_whole_batch": Mutation(  # slots="auto" counts the whole batch on a mesh
+        S + "solvers.py",
+        "slots = _resolved_slots(slots, mesh.devices.flat[0].platform, (B + pad) // k)",
+        "slots = _resolved_slots(slots, mesh.devices.flat[0].platform, B)",
+        (T + "test_solvers.py::test_sharded_batch_equals_unsharded_on_four_cpu_devices",)),
     "pool_tangent_of_another_member": Mutation(  # the pool's derivative uses the wrong start
         S + "solvers.py",
         "dtheta, dcost = jax.vmap(one)(out[0], out[3], starts, goals, durations, *tangents[1:4])",

@@ -18,6 +18,8 @@ springs zeroed, which Pinocchio's rnea does not model), Pinocchio's model from t
 
 from __future__ import annotations
 
+from typing import Callable, Iterator
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -53,7 +55,7 @@ def variants(model) -> dict:
     }
 
 
-def _pinocchio_model(pin, ctx, xml: str | None = None, urdf: str | None = None):
+def _pinocchio_model(pin, ctx, xml: str | None = None, urdf: str | None = None):  # -> pin.Model | None
     """Pinocchio's model from an MJCF string or a URDF file (None, with a note, if it fails)."""
     import tempfile
 
@@ -109,12 +111,13 @@ def pinocchio_rows(ctx, source: dict, Q, QD, QDD, ref: dict, repeats: int, **fie
         t = loop_timing(out[api], len(Q))
         ctx.record(f"pinocchio_cpp/{quantity}/n{n}", t, impl="pinocchio", method="C++ loop",
                    quantity=quantity, n=n, batch=1, dtype="float64 (C++)", api=f"pinocchio::{api}",
-                   check_rel_err_vs_lie_opt=check, **fields)
+                   check_torques_rel_err_vs_lie_opt=check, **fields)  # the first state's torques
         ctx.log(f"  n={n:3d} pinocchio C++ loop {api}: {fmt_s(t['run']['median'])} per state")
 
 
-def _targets(cfg: dict, ctx):
-    """(name, model, Pinocchio source) of every chain size, then of every robot in ``robots``."""
+def _targets(cfg: dict, ctx) -> Iterator[tuple[str, lie_opt.Model, dict]]:
+    """(name, model, Pinocchio source) of every chain size, then of every robot in ``robots``
+    (Pinocchio's model from the robot's own URDF or MJCF file)."""
     for n in cfg["ns"]:
         name = f"{cfg['model']}_chain_{n}"
         yield name, ctx.store.get(name), dict(xml=xml_of(name))
@@ -123,10 +126,12 @@ def _targets(cfg: dict, ctx):
         zero = lambda a: 0 * a
         rigid = model.replace(damping=zero(model.damping), armature=zero(model.armature),
                               stiffness=zero(model.stiffness))
-        yield name, rigid, dict(urdf=str(lie_opt.robots.path(name)))
+        path = lie_opt.robots.path(name)
+        urdf = lie_opt.robots.ROBOTS[name].format == "urdf"
+        yield name, rigid, dict(urdf=str(path)) if urdf else dict(xml=path.read_text())
 
 
-def _chunked(fn, K: int):
+def _chunked(fn: Callable, K: int) -> Callable:
     """``fn`` (one state) mapped over chunks of K states of its batched arguments."""
     return jax.jit(lambda *a: jax.lax.map(lambda x: fn(*x), a, batch_size=K))
 

@@ -80,7 +80,7 @@ def inverse_dynamics_contracted_hessian_autodiff(
 def _hessian(f: Callable[[Array], Array]) -> Callable[[Array], Array]:
     """``jax.jacfwd(jax.grad(f))``: the Hessian of a scalar f, forward over reverse as
     ``jax.hessian`` computes it, without ``jax.jacrev``'s vmap over a one-element cotangent
-    basis (a closed chain's program is 5 % shorter and traces 5-20 % faster)."""
+    basis."""
     return jax.jacfwd(jax.grad(f))
 
 

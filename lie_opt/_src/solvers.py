@@ -1,6 +1,6 @@
 """Steepest descent, BFGS and modified Newton for :class:`~lie_opt.MinEffortProblem`
 (docs/optimization.md §3-§5; paper Section V), each a ``lax.while_loop`` (jittable end to end),
-and the same solve vmapped over a batch of start/goal pairs.
+and the same solve over a batch of start/goal pairs (vmapped, or run by a pool of solver slots).
 
 Every solve returns a :class:`Result` with a per-problem :class:`Status`, so that inside jit and
 vmap one failed problem never spoils a batch; a single eager ``solve`` raises on failure unless
@@ -535,9 +535,10 @@ def print_history(result: Result) -> None:
         print(f"{i:5d}  {h.cost[i]:16.10e}  {h.grad_norm[i]:11.4e}  {h.step[i]:11.4e}")
 
 
-# solve_batch's pool width on a CPU (slots="auto"): the fastest of 4-64 measured there, 2-3x
-# the vmapped batch's rate from B = 64 (benchmarks/results/pool_cpu/).
+# solve_batch's pool on a CPU (slots="auto"): 16 slots, the fastest width of 4-64 measured
+# there, for a device's share of the batch from 64 members (benchmarks/results/pool_cpu/).
 CPU_SLOTS = 16
+CPU_POOL_FROM = 64
 
 
 def _check_slots(slots) -> int | str | None:
@@ -558,11 +559,11 @@ def _default_platform() -> str:
 
 
 def _resolved_slots(slots: int | str | None, platform: str, per_device: int) -> int | None:
-    """``slots="auto"``: :data:`CPU_SLOTS` on a CPU where a device's share of the batch is
-    larger, else None (the vmapped batch); other values as they are."""
+    """``slots="auto"``: :data:`CPU_SLOTS` on a CPU where a device's share of the batch is at
+    least :data:`CPU_POOL_FROM`, else None (the vmapped batch); other values as they are."""
     if slots != "auto":
         return slots
-    return CPU_SLOTS if platform == "cpu" and per_device > CPU_SLOTS else None
+    return CPU_SLOTS if platform == "cpu" and per_device >= CPU_POOL_FROM else None
 
 
 def _check_args(method, derivatives, hessian, max_iter, gtol, atol, max_ls) -> tuple[int, int]:
@@ -716,8 +717,8 @@ def solve_batch(
     where iteration counts vary and B is well above the batch size at which the device is busy
     (docs/optimization.md §5). None (or W >= B) solves all members side by side, each pass of
     the vmapped loop costing the whole batch until its slowest member stops. "auto" (the
-    default): a pool of ``CPU_SLOTS`` (16) slots on a CPU where a device's share of the batch is
-    larger, the vmapped batch elsewhere.
+    default): a pool of 16 slots on a CPU where a device's share of the batch is at least
+    64 members, the vmapped batch elsewhere.
     As between batches of different sizes, a member whose iterates are sensitive to rounding
     (an indefinite Hessian early on) may take another path: batched products sum in an order
     that depends on the batch's width.
