@@ -109,7 +109,7 @@ def _chunked(jax, fn, vmapped, X, chunk: int) -> dict:
     import numpy as np
 
     t0 = time.perf_counter()
-    mapped = jax.jit(lambda *a: jax.lax.map(lambda x: fn(*x), a, batch_size=chunk)).lower(*X).compile()
+    mapped = common.chunked(fn, chunk).lower(*X).compile()
     compile_s = time.perf_counter() - t0
     ref, got = (jax.tree.leaves(jax.block_until_ready(c(*X))) for c in (vmapped, mapped))
     scale = max(float(np.max(np.abs(r))) for r in ref)

@@ -166,6 +166,14 @@ class Context:
         return r
 
 
+def chunked(fn: Callable, K: int) -> Callable:
+    """``jax.jit`` of ``fn`` (one state) mapped over chunks of K states of its batched arguments
+    (``jax.lax.map(..., batch_size=K)``)."""
+    import jax
+
+    return jax.jit(lambda *a: jax.lax.map(lambda x: fn(*x), a, batch_size=K))
+
+
 def states(n: int, count: int, seed: int) -> tuple[np.ndarray, ...]:
     """(q, qd, qdd, lam), each (count, n), uniform in [-1, 1]."""
     rng = np.random.default_rng(seed)

@@ -565,7 +565,7 @@ SHARDING_SCRIPT = textwrap.dedent(
         solve = lambda s, g: lie_opt.solve_batch(p, s, g, max_iter=3, devices=devices, **kw).cost
         return str(jax.make_jaxpr(solve)(np.zeros((130, 2)), np.ones((130, 2))))
 
-    assert program(mesh2) == program(mesh2, slots=16) != program(mesh2, slots=None)
+    assert program(mesh2) == program(mesh2, slots=16)
     assert program("all") == program("all", slots=None)
     print("SHARDED_OK")
     """

@@ -18,7 +18,7 @@ springs zeroed, which Pinocchio's rnea does not model), Pinocchio's model from t
 
 from __future__ import annotations
 
-from typing import Callable, Iterator
+from typing import Iterator
 
 import jax
 import jax.numpy as jnp
@@ -28,7 +28,7 @@ import lie_opt
 from lie_opt import autodiff
 
 from .. import pinocchio_cpp
-from ..common import fmt_s, loop_timing, rel_err, states, time_fn, time_loop, xml_of
+from ..common import chunked, fmt_s, loop_timing, rel_err, states, time_fn, time_loop, xml_of
 
 
 def variants(model) -> dict:
@@ -131,11 +131,6 @@ def _targets(cfg: dict, ctx) -> Iterator[tuple[str, lie_opt.Model, dict]]:
         yield name, rigid, dict(urdf=str(path)) if urdf else dict(xml=path.read_text())
 
 
-def _chunked(fn: Callable, K: int) -> Callable:
-    """``fn`` (one state) mapped over chunks of K states of its batched arguments."""
-    return jax.jit(lambda *a: jax.lax.map(lambda x: fn(*x), a, batch_size=K))
-
-
 def run(cfg: dict, ctx) -> dict:
     floor = time_fn(jax.jit(lambda x: x + 1.0), jnp.ones(3), repeats=cfg["repeats"])
     ctx.record("dispatch_floor", floor, impl="jax", method="-", quantity="dispatch_floor", n=0, batch=1)
@@ -165,7 +160,7 @@ def run(cfg: dict, ctx) -> dict:
                         f"{t['compile_s']:.2f} s, {fmt_s(t['run']['median'] / B)} per state")
             K = cfg.get("chunk")
             if K and method == "analytic" and quantity in ("id", "first", "contracted"):
-                f = _chunked(fns["auto"][quantity, variant], K)
+                f = chunked(fns["auto"][quantity, variant], K)
                 t = time_fn(f, *args, repeats=cfg["repeats"])
                 check = rel_err(np.asarray(f(*args)[:8]), ref[quantity])
                 ctx.record(f"{quantity}/{variant}/chunk{K}/n{n}", t, items=B, impl="lie_opt",
