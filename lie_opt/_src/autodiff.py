@@ -69,15 +69,15 @@ def inverse_dynamics_contracted_hessian_autodiff(
     lam: ArrayLike,
     f_ext: ArrayLike | None = None,
 ) -> Array:
-    """The Hessian of lam . tau(x), forward over reverse (:func:`_hessian`): (3n, 3n) =
+    """The Hessian of lam . tau(x), forward over reverse (:func:`scalar_hessian`): (3n, 3n) =
     sum_i lam_i d^2 tau_i / dx^2."""
     q, qd, qdd, lam = check_state(model, q=q, qd=qd, qdd=qdd, lam=lam)
     x = jnp.concatenate([q, qd, qdd])
     tau = _tau_of_x(model, f_ext)
-    return _hessian(lambda x: lam @ tau(x))(x)
+    return scalar_hessian(lambda x: lam @ tau(x))(x)
 
 
-def _hessian(f: Callable[[Array], Array]) -> Callable[[Array], Array]:
+def scalar_hessian(f: Callable[[Array], Array]) -> Callable[[Array], Array]:
     """``jax.jacfwd(jax.grad(f))``: the Hessian of a scalar f, forward over reverse as
     ``jax.hessian`` computes it, without ``jax.jacrev``'s vmap over a one-element cotangent
     basis."""
@@ -97,7 +97,7 @@ def torques_and_jacobian(dyn: "Dynamics", q: Array, qd: Array, qdd: Array) -> tu
 
 
 def contracted_hessian(dyn: "Dynamics", q: Array, qd: Array, qdd: Array, lam: Array) -> Array:
-    """The Hessian of lam . dyn.torques(x), forward over reverse (:func:`_hessian`): (3 nc, 3 nc)."""
+    """The Hessian of lam . dyn.torques(x), forward over reverse (:func:`scalar_hessian`): (3 nc, 3 nc)."""
     nc = q.shape[0]
     x = jnp.concatenate([q, qd, qdd])
-    return _hessian(lambda x: lam @ dyn.torques(*_split(x, nc)))(x)
+    return scalar_hessian(lambda x: lam @ dyn.torques(*_split(x, nc)))(x)

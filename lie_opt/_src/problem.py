@@ -21,7 +21,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from . import spline as _spline
-from .autodiff import _hessian
+from .autodiff import scalar_hessian
 from .cache import stored_jit
 from .checks import check_nonnegative, check_weight
 from .closed_dynamics import ClosedChainDynamics
@@ -329,7 +329,7 @@ class MinEffortProblem:
             g_u = jnp.concatenate([Lx + D.T @ Lt, LT])
             if hessian is None:
                 return val, g_u, None
-            Hz = _hessian(L)(z)
+            Hz = scalar_hessian(L)(z)
             # Map z = (x, tau(x), T) -> u = (x, T): dz/du = [[I, 0], [D, 0], [0, 1]].
             zeros = lambda r, c: jnp.zeros((r, c), x.dtype)
             E = jnp.block([[jnp.eye(3 * n, dtype=x.dtype), zeros(3 * n, 1)], [D, zeros(m, 1)],
@@ -349,8 +349,8 @@ class MinEffortProblem:
         if self.free_time:
             # Curvature of the samples in theta (through T only): d2/dtheta2 of sum_k g_k . u_k.
             G_const = jax.lax.stop_gradient(G)
-            Hess = Hess + _hessian(lambda th: jnp.sum(G_const * U_of(th)))(theta)
-            Hess = Hess + _hessian(self._fixed_cost)(theta)
+            Hess = Hess + scalar_hessian(lambda th: jnp.sum(G_const * U_of(th)))(theta)
+            Hess = Hess + scalar_hessian(self._fixed_cost)(theta)
         return J, grad, 0.5 * (Hess + Hess.T)
 
     # ------------------------------------------------------------------ results
