@@ -203,6 +203,16 @@ MUTATIONS: dict[str, Mutation] = {
         "        key = (path, repr(compiler_options()))",
         "        key = (path, '')",
         (T + "test_cache.py::test_fast_compilation_compiles_a_loaded_program_anew",)),
+    "cache_keeps_the_first_folder": Mutation(  # JAX's cache stays where it was first opened
+        S + "cache.py",
+        "    _jax_cache.reset_cache()\n    jax.config.update(\"jax_compilation_cache_dir\", str(folder))",
+        "    jax.config.update(\"jax_compilation_cache_dir\", str(folder))",
+        (T + "test_cache.py::test_the_caches_go_where_enabled_and_off_when_disabled",)),
+    "disable_keeps_jax_cache": Mutation(  # disable_compilation_cache leaves JAX's cache writing
+        S + "cache.py",
+        "    _jax_cache.reset_cache()\n    jax.config.update(\"jax_compilation_cache_dir\", None)",
+        "    pass",
+        (T + "test_cache.py::test_the_caches_go_where_enabled_and_off_when_disabled",)),
     "no_parameters_eigen_floor": Mutation(  # the eigenvalue floor of an empty Hessian fails
         S + "solvers.py",
         "jnp.max(jnp.abs(lam), initial=0.0)",

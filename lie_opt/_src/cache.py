@@ -13,9 +13,10 @@ from typing import Any, Callable
 
 import jax
 import jax.extend
+from jax.experimental.compilation_cache import compilation_cache as _jax_cache
 import numpy as np
 
-__all__ = ["enable_compilation_cache", "default_cache_dir", "compiler_options", "stored_jit"]
+__all__ = ["enable_compilation_cache", "disable_compilation_cache", "default_cache_dir", "compiler_options", "stored_jit"]
 
 _state: dict[str, Path | None] = {"programs": None}
 
@@ -41,6 +42,9 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, programs: bo
         return None
     folder = Path(path).expanduser() if path is not None else default_cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
+    # JAX opens its cache once, at the first compilation: start it afresh so that this folder
+    # (not an earlier one) is where later programs go.
+    _jax_cache.reset_cache()
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
@@ -53,6 +57,14 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, programs: bo
             pass
     return folder
 
+
+
+def disable_compilation_cache() -> None:
+    """Turn both caches off for the rest of the process: later programs are compiled (and
+    traced) without reading or writing any folder, until :func:`enable_compilation_cache`."""
+    _state["programs"] = None
+    _jax_cache.reset_cache()
+    jax.config.update("jax_compilation_cache_dir", None)
 
 # ----------------------------------------------------------------------------- the program store
 @functools.lru_cache(maxsize=1)

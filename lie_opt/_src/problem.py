@@ -387,12 +387,12 @@ class MinEffortProblem:
 # The cost and its derivatives as jitted functions of (problem, theta): a solve evaluates them
 # in several places (initial point, loop body, line search, the optimum's implicit derivative),
 # and each call inside an outer trace reuses one traced program instead of tracing again.
-@jax.jit
+@functools.partial(jax.jit, inline=True)
 def _cost(problem: MinEffortProblem, theta: Array) -> Array:
     return problem._cost(theta)
 
 
-@functools.partial(jax.jit, static_argnames=("derivatives", "hessian"))
+@functools.partial(jax.jit, static_argnames=("derivatives", "hessian"), inline=True)
 def _assembled(problem: MinEffortProblem, theta: Array, derivatives: str, hessian: str | None):
     return problem._assemble(theta, derivatives, hessian)
 
