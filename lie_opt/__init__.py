@@ -14,8 +14,8 @@ from lie_opt import optimize as optimize
 from lie_opt import robots as robots
 from lie_opt import spline as spline
 from lie_opt._src.cache import compiler_options as compiler_options
-from lie_opt._src.cache import enable_compilation_cache as enable_compilation_cache
 from lie_opt._src.cache import disable_compilation_cache as disable_compilation_cache
+from lie_opt._src.cache import enable_compilation_cache as enable_compilation_cache
 from lie_opt._src.closed_dynamics import ClosedChainDynamics as ClosedChainDynamics
 from lie_opt._src.derivatives import (
     inverse_dynamics_contracted_hessian as inverse_dynamics_contracted_hessian,

@@ -149,27 +149,38 @@ def test_no_cache_turns_the_store_off(store, monkeypatch, two_link):
 
 def test_the_caches_go_where_enabled_and_off_when_disabled(store, tmp_path, two_link):
     """Each enable_compilation_cache call sends later executables and stored solves to its own
-    folder (not to one an earlier call opened); disable_compilation_cache writes nothing more."""
+    folder (not to one an earlier call opened); disable_compilation_cache writes nothing more
+    and gives JAX back the settings it had before the first enable; enabling works again."""
     import jax
     import jax.numpy as jnp
 
     def entries(folder):
         return sorted(p.name for p in folder.iterdir() if p.name != "programs")
 
+    def compile_new(offset):  # a program never compiled before
+        jax.jit(lambda x: jnp.cos(x) + offset)(np.arange(5.0))
+
+    lie_opt.disable_compilation_cache()  # the suite's own cache off: JAX's settings as at start
+    settings = [jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs]
     p = lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 7)
-    first, second = tmp_path / "first", tmp_path / "second"
+    first, second, third = tmp_path / "first", tmp_path / "second", tmp_path / "third"
     for folder, offset in ((first, 17.0), (second, 19.0)):
         lie_opt.enable_compilation_cache(folder)
-        jax.jit(lambda x: jnp.cos(x) + offset)(np.arange(5.0))  # a program never compiled before
+        compile_new(offset)
         assert entries(folder), folder.name
     lie_opt.solve(p, "steepest_descent", max_iter=3, throw=False)
     assert not _stored(first) and len(_stored(second)) == 1
     before = (entries(first), entries(second))
 
     lie_opt.disable_compilation_cache()
-    jax.jit(lambda x: jnp.cos(x) + 23.0)(np.arange(5.0))
+    assert [jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs] == settings
+    compile_new(23.0)
     lie_opt.solve(p, "steepest_descent", max_iter=4, throw=False)
     assert (entries(first), entries(second)) == before and len(_stored(second)) == 1
+
+    lie_opt.enable_compilation_cache(third)
+    compile_new(29.0)
+    assert entries(third)
 
 
 def test_compiler_options_are_lie_opts_own_and_can_be_turned_off(monkeypatch):

@@ -205,13 +205,13 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_cache.py::test_fast_compilation_compiles_a_loaded_program_anew",)),
     "cache_keeps_the_first_folder": Mutation(  # JAX's cache stays where it was first opened
         S + "cache.py",
-        "    _jax_cache.reset_cache()\n    jax.config.update(\"jax_compilation_cache_dir\", str(folder))",
-        "    jax.config.update(\"jax_compilation_cache_dir\", str(folder))",
+        "        jax.config.update(k, v)\n    _jax_cache.reset_cache()\n",
+        "        jax.config.update(k, v)\n",
         (T + "test_cache.py::test_the_caches_go_where_enabled_and_off_when_disabled",)),
     "disable_keeps_jax_cache": Mutation(  # disable_compilation_cache leaves JAX's cache writing
         S + "cache.py",
-        "    _jax_cache.reset_cache()\n    jax.config.update(\"jax_compilation_cache_dir\", None)",
-        "    pass",
+        "        _set_jax_cache(**_state[\"jax_settings\"])\n",
+        "        pass\n",
         (T + "test_cache.py::test_the_caches_go_where_enabled_and_off_when_disabled",)),
     "no_parameters_eigen_floor": Mutation(  # the eigenvalue floor of an empty Hessian fails
         S + "solvers.py",

@@ -18,7 +18,7 @@ import numpy as np
 
 __all__ = ["enable_compilation_cache", "disable_compilation_cache", "default_cache_dir", "compiler_options", "stored_jit"]
 
-_state: dict[str, Path | None] = {"programs": None}
+_state: dict[str, Any] = {"programs": None, "jax_settings": None}
 
 
 def default_cache_dir() -> Path:
@@ -31,23 +31,23 @@ def default_cache_dir() -> Path:
 
 def enable_compilation_cache(path: str | os.PathLike | None = None, programs: bool = True) -> Path | None:
     """Keep compiled programs on disk in ``path`` (default :func:`default_cache_dir`) for later
-    processes; returns the folder, or None when ``LIE_OPT_NO_CACHE=1`` turns it off.
+    processes; returns the folder, or None when ``LIE_OPT_NO_CACHE=1`` turns it off (as
+    :func:`disable_compilation_cache`).
 
     It turns on JAX's persistent compilation cache for every program (this affects every later
     compilation in the process, yours included) and, with ``programs``, lie_opt's store of
-    traced solves in ``path/programs`` (:func:`stored_jit`). Entries are written atomically,
-    so several processes may share the folder."""
+    traced solves in ``path/programs`` (:func:`stored_jit`). A later call with another folder
+    moves both there. Entries are written atomically, so several processes may share the
+    folder."""
     if os.environ.get("LIE_OPT_NO_CACHE") == "1":
-        _state["programs"] = None
+        disable_compilation_cache()
         return None
     folder = Path(path).expanduser() if path is not None else default_cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
-    # JAX opens its cache once, at the first compilation: start it afresh so that this folder
-    # (not an earlier one) is where later programs go.
-    _jax_cache.reset_cache()
-    jax.config.update("jax_compilation_cache_dir", str(folder))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if _state["jax_settings"] is None:  # the caller's own, restored by disable_compilation_cache
+        _state["jax_settings"] = {k: getattr(jax.config, k) for k in _JAX_CACHE_SETTINGS}
+    _set_jax_cache(jax_compilation_cache_dir=str(folder), jax_persistent_cache_min_compile_time_secs=0.0,
+                   jax_persistent_cache_min_entry_size_bytes=0)
     _state["programs"] = None
     if programs:
         try:
@@ -58,13 +58,27 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, programs: bo
     return folder
 
 
-
 def disable_compilation_cache() -> None:
-    """Turn both caches off for the rest of the process: later programs are compiled (and
-    traced) without reading or writing any folder, until :func:`enable_compilation_cache`."""
+    """Undo :func:`enable_compilation_cache`: lie_opt's store of traced solves off, and JAX's
+    cache settings as they were before the first enable (so its cache is off unless you had
+    set a folder yourself)."""
     _state["programs"] = None
+    if _state["jax_settings"] is not None:
+        _set_jax_cache(**_state["jax_settings"])
+        _state["jax_settings"] = None
+
+
+_JAX_CACHE_SETTINGS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+                       "jax_persistent_cache_min_entry_size_bytes")
+
+
+def _set_jax_cache(**settings: Any) -> None:
+    """Set JAX's cache options, then restart its cache: JAX opens the cache once, at the first
+    compilation, and would keep writing to the folder it opened first."""
+    for k, v in settings.items():
+        jax.config.update(k, v)
     _jax_cache.reset_cache()
-    jax.config.update("jax_compilation_cache_dir", None)
+
 
 # ----------------------------------------------------------------------------- the program store
 @functools.lru_cache(maxsize=1)

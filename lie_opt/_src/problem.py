@@ -12,7 +12,6 @@ samples and summed.
 
 from __future__ import annotations
 
-import functools
 from typing import Callable, Sequence
 
 import jax
@@ -284,9 +283,6 @@ class MinEffortProblem:
 
     def cost(self, theta: Array) -> Array:
         """J(theta) (eq. [2]), by Gauss-Legendre quadrature."""
-        return _cost(self, theta)
-
-    def _cost(self, theta):
         U = self._samples(theta)
         n = self.num_coordinates
         tau = jax.vmap(lambda u: self.dynamics.torques(*_split(u[:-1], n)))(U)
@@ -296,7 +292,7 @@ class MinEffortProblem:
     def cost_and_grad(self, theta: Array, derivatives: str = "analytic"):
         """(J, grad J): per sample g_u = [L_x + D^T L_tau; L_T], then grad = sum U_k^T g_u."""
         check_derivatives(derivatives)
-        J, g, _ = _assembled(self, theta, derivatives, None)
+        J, g, _ = self._assemble(theta, derivatives, hessian=None)
         return J, g
 
     def cost_grad_hessian(
@@ -307,7 +303,7 @@ class MinEffortProblem:
         check_derivatives(derivatives)
         if hessian not in HESSIANS:
             raise ValueError(f"hessian: expected one of {HESSIANS}, got {hessian!r}")
-        return _assembled(self, theta, derivatives, hessian)
+        return self._assemble(theta, derivatives, hessian)
 
     def _assemble(self, theta, derivatives, hessian):
         n = self.num_coordinates
@@ -382,19 +378,6 @@ class MinEffortProblem:
         out = {k: np.asarray(v)[: len(s)] for k, v in out.items()}
         out["t"] = t
         return out
-
-
-# The cost and its derivatives as jitted functions of (problem, theta): a solve evaluates them
-# in several places (initial point, loop body, line search, the optimum's implicit derivative),
-# and each call inside an outer trace reuses one traced program instead of tracing again.
-@functools.partial(jax.jit, inline=True)
-def _cost(problem: MinEffortProblem, theta: Array) -> Array:
-    return problem._cost(theta)
-
-
-@functools.partial(jax.jit, static_argnames=("derivatives", "hessian"), inline=True)
-def _assembled(problem: MinEffortProblem, theta: Array, derivatives: str, hessian: str | None):
-    return problem._assemble(theta, derivatives, hessian)
 
 
 @stored_jit()
