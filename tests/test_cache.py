@@ -161,7 +161,9 @@ def test_the_caches_go_where_enabled_and_off_when_disabled(store, tmp_path, two_
         jax.jit(lambda x: jnp.cos(x) + offset)(np.arange(5.0))
 
     lie_opt.disable_compilation_cache()  # the suite's own cache off: JAX's settings as at start
-    settings = [jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs]
+    jax_settings = lambda: [jax.config.jax_compilation_cache_dir,
+                            jax.config.jax_persistent_cache_min_compile_time_secs]
+    settings = jax_settings()
     p = lie_opt.MinEffortProblem(two_link, [0.0, 0.0], [1.0, 0.0], 1.0, 7)
     first, second, third = tmp_path / "first", tmp_path / "second", tmp_path / "third"
     for folder, offset in ((first, 17.0), (second, 19.0)):
@@ -173,7 +175,7 @@ def test_the_caches_go_where_enabled_and_off_when_disabled(store, tmp_path, two_
     before = (entries(first), entries(second))
 
     lie_opt.disable_compilation_cache()
-    assert [jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs] == settings
+    assert jax_settings() == settings
     compile_new(23.0)
     lie_opt.solve(p, "steepest_descent", max_iter=4, throw=False)
     assert (entries(first), entries(second)) == before and len(_stored(second)) == 1

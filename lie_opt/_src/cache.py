@@ -16,7 +16,8 @@ import jax.extend
 from jax.experimental.compilation_cache import compilation_cache as _jax_cache
 import numpy as np
 
-__all__ = ["enable_compilation_cache", "disable_compilation_cache", "default_cache_dir", "compiler_options", "stored_jit"]
+__all__ = ["enable_compilation_cache", "disable_compilation_cache", "default_cache_dir", "compiler_options",
+           "stored_jit"]
 
 _state: dict[str, Any] = {"programs": None, "jax_settings": None}
 
