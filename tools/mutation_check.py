@@ -289,6 +289,16 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_cache.py::test_compiler_options_are_lie_opts_own_and_can_be_turned_off",
          T + "test_cache.py::test_fast_compilation_compiles_a_loaded_program_anew")),
     # --- tree dynamics and derivatives
+    "exp_half_angle_lost": Mutation(  # sin^2(q/2) for 1 - cos q in the closed-form exponential
+        S + "dynamics.py",
+        "b = jnp.where(revolute, 2.0 * jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))",
+        "b = jnp.where(revolute, jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))",
+        (T + "test_dynamics.py",)),
+    "adjoint_turns_forward": Mutation(  # exp(+q ad_S) for exp(-q ad_S) in X_i
+        S + "dynamics.py",
+        "return X0 - a[:, None, None] * X1 + b[:, None, None] * X2",
+        "return X0 + a[:, None, None] * X1 + b[:, None, None] * X2",
+        (T + "test_dynamics.py",)),
     "subtree_sums_of_a_chain": Mutation(  # each link adds into the previous one, not its parent
         S + "derivatives.py",
         "            acc[p] = acc[p] + acc[i]",

@@ -20,7 +20,7 @@ Each walk carries ONE 6 x W matrix per link (values and derivatives side by side
 costs one product with its 6 x 6 adjoint. Each joint's own parameters enter as single columns
 (or rows): a select on the column index, fused by XLA into one elementwise pass, or an in-place
 ``dynamic_update_slice`` (``_add``), never a matrix product with one-hot vectors. The
-exponentials are computed once (``_kinematics``). Every pass has an autodiff twin in
+adjoints X_i are computed once (``_kinematics``). Every pass has an autodiff twin in
 :mod:`lie_opt.autodiff`; the tests compare the two.
 """
 
@@ -36,7 +36,7 @@ from jax.typing import ArrayLike
 from . import autodiff, lie
 from .tree import backward_walk, forward_walk
 from .checks import check_f_ext, check_state
-from .dynamics import ancestor_mask, joint_space_terms, joint_transforms, space_frames
+from .dynamics import ancestor_mask, joint_adjoints, joint_space_terms, space_frames
 from .interface import check_derivatives
 from .model import Model
 
@@ -132,8 +132,9 @@ def _subtree_sums(model: Model, x: Array) -> Array:
 
 # ----------------------------------------------------------------------------- first order
 def _kinematics(model: Model, q: Array) -> tuple[Array, Array]:
-    """X_i = Ad_{T_i^-1} (one exp per joint, computed once) and ad_{S_i}, both (n, 6, 6)."""
-    return lie.Ad_inv(joint_transforms(model, q)), lie.ad(model.screws)
+    """X_i = Ad_{T_i^-1} (the closed-form exponential, computed once) and ad_{S_i}, both
+    (n, 6, 6)."""
+    return joint_adjoints(model, q), lie.ad(model.screws)
 
 
 def _own_column_mask(n: int, width: int) -> np.ndarray:
