@@ -10,6 +10,7 @@ from lie_opt._src.lie import ad_dual as ad_dual
 from lie_opt._src.lie import ad_dual_apply as ad_dual_apply
 from lie_opt._src.lie import ad_dual_product as ad_dual_product
 from lie_opt._src.lie import bracket as bracket
+from lie_opt._src.lie import compose as compose
 from lie_opt._src.lie import cross as cross
 from lie_opt._src.lie import exp as exp
 from lie_opt._src.lie import exp_so3 as exp_so3
@@ -17,6 +18,7 @@ from lie_opt._src.lie import hat as hat
 from lie_opt._src.lie import inverse as inverse
 from lie_opt._src.lie import log as log
 from lie_opt._src.lie import log_so3 as log_so3
+from lie_opt._src.lie import small_matmul as small_matmul
 from lie_opt._src.lie import spatial_inertia as spatial_inertia
 from lie_opt._src.lie import transform_inertia as transform_inertia
 from lie_opt._src.lie import twist_hat as twist_hat

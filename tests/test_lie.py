@@ -193,6 +193,17 @@ def test_inverse_and_adjoint_of_products():
         assert_close(lie.Ad_inv(T1), lie.Ad(lie.inverse(T1)), "lie_identity", "Ad_inv = Ad(T^-1)")
 
 
+def test_compose_and_small_matmul_are_the_matrix_products():
+    rng = np.random.default_rng(21)
+    T1 = np.stack([_frame(rng) for _ in range(6)]).reshape(2, 3, 4, 4)
+    T2 = np.stack([_frame(rng) for _ in range(6)]).reshape(2, 3, 4, 4)
+    assert_close(lie.compose(T1, T2), T1 @ T2, "lie_identity", "compose")
+    assert_close(lie.compose(np.eye(4), T2), T2, "lie_identity", "compose with the identity")
+    A, B = rng.normal(size=(2, 3, 5, 4)), rng.normal(size=(2, 3, 4, 6))
+    assert_close(lie.small_matmul(A, B), A @ B, "lie_identity", "small_matmul")
+    assert_close(lie.small_matmul(A, B[0, 0]), A @ B[0, 0], "lie_identity", "small_matmul broadcast")
+
+
 def test_adjoint_maps_twists_by_conjugation():
     """[Ad_T V] = T [V] T^-1 and exp(Ad_T V) = T exp(V) T^-1: Ad is the right operator."""
     rng = np.random.default_rng(21)

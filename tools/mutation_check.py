@@ -294,6 +294,11 @@ MUTATIONS: dict[str, Mutation] = {
         "b = jnp.where(revolute, 2.0 * jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))",
         "b = jnp.where(revolute, jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))",
         (T + "test_dynamics.py",)),
+    "compose_subtracts_the_offset": Mutation(  # p_ac = R_ab p_bc - p_ab
+        S + "lie.py",
+        "p = small_matmul(R_ab, T_bc[..., :3, 3:]) + T_ab[..., :3, 3:]",
+        "p = small_matmul(R_ab, T_bc[..., :3, 3:]) - T_ab[..., :3, 3:]",
+        (T + "test_lie.py::test_compose_and_small_matmul_are_the_matrix_products",)),
     "adjoint_turns_forward": Mutation(  # exp(+q ad_S) for exp(-q ad_S) in X_i
         S + "dynamics.py",
         "return X0 - a[:, None, None] * X1 + b[:, None, None] * X2",

@@ -106,7 +106,7 @@ def _outer_sum(A: Array, B: Array) -> Array:
     """A B^T for (..., r, k) and (..., c, k) as k broadcast products, (..., r, c). Under vmap
     XLA's CPU emitter runs these tiny batched dot_generals several times slower than the one
     fused elementwise loop this becomes."""
-    return sum(A[..., :, None, i] * B[..., None, :, i] for i in range(A.shape[-1]))
+    return lie.small_matmul(A, jnp.swapaxes(B, -1, -2))
 
 
 # Up to this many links the subtree sums are additions from the leaves up (at n = 7 on a CPU

@@ -169,7 +169,7 @@ def link_poses(model: Model, q: ArrayLike) -> Array:
     (q,) = check_state(model, q=q)
     T = joint_transforms(model, q)
     eye = jnp.eye(4, dtype=T.dtype)
-    return forward_walk(model, lambda T_p, T_i: T_p @ T_i, eye, T)
+    return forward_walk(model, lie.compose, eye, T)
 
 
 def ancestor_mask(model: Model) -> np.ndarray:

@@ -39,6 +39,8 @@ __all__ = [
     "ad_dual_product",
     "ad_dual_apply",
     "spatial_inertia",
+    "compose",
+    "small_matmul",
 ]
 
 # Below this angle the closed forms lose digits; Taylor series take over (docs/spatial_algebra.md §2).
@@ -245,8 +247,8 @@ def Ad_apply(T: ArrayLike, V: ArrayLike) -> Array:
     (..., 4, 4), (..., 6) -> (..., 6)."""
     T, V = jnp.asarray(T), jnp.asarray(V)
     R, p = T[..., :3, :3], T[..., :3, 3]
-    w = jnp.einsum("...ij,...j->...i", R, V[..., :3])
-    return jnp.concatenate([w, cross(p, w) + jnp.einsum("...ij,...j->...i", R, V[..., 3:])], -1)
+    w = _matvec(R, V[..., :3])
+    return jnp.concatenate([w, cross(p, w) + _matvec(R, V[..., 3:])], -1)
 
 
 def Ad_dual_inv_apply(T: ArrayLike, F: ArrayLike) -> Array:
@@ -254,8 +256,30 @@ def Ad_dual_inv_apply(T: ArrayLike, F: ArrayLike) -> Array:
     map like twists' duals: F_parent = Ad*_{T^-1} F_child), (..., 4, 4), (..., 6) -> (..., 6)."""
     T, F = jnp.asarray(T), jnp.asarray(F)
     R, p = T[..., :3, :3], T[..., :3, 3]
-    f = jnp.einsum("...ij,...j->...i", R, F[..., 3:])
-    return jnp.concatenate([jnp.einsum("...ij,...j->...i", R, F[..., :3]) + cross(p, f), f], -1)
+    f = _matvec(R, F[..., 3:])
+    return jnp.concatenate([_matvec(R, F[..., :3]) + cross(p, f), f], -1)
+
+
+def small_matmul(A: ArrayLike, B: ArrayLike) -> Array:
+    """A @ B for small matrices, (..., r, k) x (..., k, c) -> (..., r, c), as k broadcast
+    products: under vmap XLA's CPU backend runs this one fused elementwise loop several times
+    faster than a batched dot of 3 x 3 or 4 x 4 blocks."""
+    A, B = jnp.asarray(A), jnp.asarray(B)
+    return sum(A[..., :, k, None] * B[..., None, k, :] for k in range(A.shape[-1]))
+
+
+def _matvec(A: Array, v: Array) -> Array:
+    """A v for small matrices, (..., r, k) x (..., k) -> (..., r) (see :func:`small_matmul`)."""
+    return small_matmul(A, v[..., None])[..., 0]
+
+
+def compose(T_ab: ArrayLike, T_bc: ArrayLike) -> Array:
+    """T_ac = T_ab T_bc for poses (..., 4, 4), as R_ab R_bc and R_ab p_bc + p_ab."""
+    T_ab, T_bc = jnp.asarray(T_ab), jnp.asarray(T_bc)
+    R_ab = T_ab[..., :3, :3]
+    R = small_matmul(R_ab, T_bc[..., :3, :3])
+    p = small_matmul(R_ab, T_bc[..., :3, 3:]) + T_ab[..., :3, 3:]
+    return jnp.concatenate([jnp.concatenate([R, p], -1), T_bc[..., 3:, :]], -2)
 
 
 def transform_inertia(T: ArrayLike, G: ArrayLike) -> Array:
@@ -265,10 +289,11 @@ def transform_inertia(T: ArrayLike, G: ArrayLike) -> Array:
     T, G = jnp.asarray(T), jnp.asarray(G)
     R, p = T[..., :3, :3], T[..., :3, 3]
     Io, H, m = G[..., :3, :3], G[..., :3, 3:], G[..., 3:, 3:]  # m: m 1 (3 x 3)
-    Rh = jnp.einsum("...ij,...j->...i", R, vee(H))
+    Rh = _matvec(R, vee(H))
     P, RH = hat(p), hat(Rh)
-    I_w = R @ Io @ jnp.swapaxes(R, -1, -2) - RH @ P - P @ RH - P @ m @ P
-    H_w = RH + m @ P
+    mm = small_matmul
+    I_w = mm(mm(R, Io), jnp.swapaxes(R, -1, -2)) - mm(RH, P) - mm(P, RH) - mm(mm(P, m), P)
+    H_w = RH + mm(m, P)
     return jnp.concatenate(
         [jnp.concatenate([I_w, H_w], -1), jnp.concatenate([-H_w, m], -1)], -2
     )
