@@ -5,7 +5,7 @@
     python -m benchmarks plot DIR          # PNGs + headline.md into DIR
     python -m benchmarks table DIR         # print the headline tables (markdown)
     python -m benchmarks compare DIR DIR [...] [--out FILE]   # batch runs side by side
-    python -m benchmarks export-models DIR [--suite quick|full]
+    python -m benchmarks export-models DIR [--suite quick|full] [--also robot_panda ...]
 
 ``run`` writes DIR/<suite>.json per suite, DIR/meta.json and DIR/headline.md; it exits non-zero
 if a suite raised (the others still run, and a failed suite keeps the records it made).
@@ -84,7 +84,7 @@ def cmd_export(args) -> int:
     common.setup_jax("cpu", "float64")
     from .suites import models_needed
 
-    index = common.export_models(args.dir, models_needed(args.suite))
+    index = common.export_models(args.dir, models_needed(args.suite) + list(args.also))
     for k, v in index.items():
         print(f"  {k:22s} n={v['n']:3d} {v['bytes']:7d} bytes")
     print(f"exported {len(index)} models ({sum(v['bytes'] for v in index.values()) / 1024:.0f} KiB) to {args.dir}")
@@ -128,6 +128,8 @@ def main(argv=None) -> int:
     e.add_argument("dir")
     e.add_argument("--suite", choices=("quick", "full"), default="full",
                    help="export the models of this preset (full includes quick's)")
+    e.add_argument("--also", nargs="+", default=[], metavar="NAME",
+                   help="more models, e.g. robot_panda (a robot of lie_opt.robots, rigid)")
     e.set_defaults(func=cmd_export)
     args = ap.parse_args(argv)
     return int(args.func(args) or 0)

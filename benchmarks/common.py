@@ -233,12 +233,26 @@ def xml_of(name: str) -> str:
     raise KeyError(f"no MJCF for model {name!r}")
 
 
+def rigid_robot(name: str):
+    """Robot ``name`` of ``lie_opt.robots``, rigid: joint damping, armature and stiffness zeroed
+    (terms Pinocchio's rnea does not model)."""
+    import lie_opt
+
+    model = lie_opt.robots.load(name)
+    zero = lambda a: 0 * a
+    return model.replace(damping=zero(model.damping), armature=zero(model.armature),
+                         stiffness=zero(model.stiffness))
+
+
 def build(name: str):
-    """Model ``name`` from MJCF (needs mujoco); case_<name>: the case-study dict."""
+    """Model ``name`` from MJCF (needs mujoco); case_<name>: the case-study dict; robot_<name>:
+    :func:`rigid_robot`."""
     import lie_opt
 
     if name.startswith("case_"):
         return lie_opt.models.case_study(name[len("case_"):])
+    if name.startswith("robot_"):
+        return rigid_robot(name[len("robot_"):])
     return lie_opt.models.two_link() if name == "two_link" else lie_opt.load_mjcf(xml_of(name))
 
 

@@ -122,10 +122,7 @@ def _targets(cfg: dict, ctx) -> Iterator[tuple[str, lie_opt.Model, dict]]:
         name = f"{cfg['model']}_chain_{n}"
         yield name, ctx.store.get(name), dict(xml=xml_of(name))
     for name in cfg.get("robots", ()):
-        model = lie_opt.robots.load(name)
-        zero = lambda a: 0 * a
-        rigid = model.replace(damping=zero(model.damping), armature=zero(model.armature),
-                              stiffness=zero(model.stiffness))
+        rigid = ctx.store.get(f"robot_{name}")
         path = lie_opt.robots.path(name)
         urdf = lie_opt.robots.ROBOTS[name].format == "urdf"
         yield name, rigid, dict(urdf=str(path)) if urdf else dict(xml=path.read_text())
