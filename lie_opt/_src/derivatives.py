@@ -172,15 +172,16 @@ def _forward_pass(
                 + ad_{V_i} S_i qd_i' + S_i qdd_i'
 
     with each link's own wrench f_i and f_i' = G_i Vdot_i' - C_i V_i' (C = bar(G V) + ad*_V G,
-    from ad*_{V'} G V = bar(G V) V') formed in the same step. The carry is one (6, W) matrix per
-    link, columns [V, Vdot, V' (2n), Vdot' (3n)]; XLA drops the stacked per-link outputs a
-    caller does not use.
+    from ad*_{V'} G V = bar(G V) V') formed in the same step. Vdot is linear in qdd with the
+    coefficients of V in qd (the body Jacobian), so Vdot's qdd columns are V's qd columns and
+    the carry is one (6, 4n + 2) matrix per link, columns [V, Vdot, V' (2n), Vdot' (q, qd)];
+    XLA drops the stacked per-link outputs a caller does not use.
     """
     n = model.n
     oV, oA = 2, 2 + 2 * n
-    width = oA + 3 * n
+    width = oA + 2 * n
     base = jnp.zeros((6, width), X.dtype).at[3:, 1].set(-model.gravity.astype(X.dtype))
-    c2, c3 = np.arange(2 * n), np.arange(3 * n)
+    c2 = np.arange(2 * n)
 
     def step(parent, x):
         Zp = parent[0]
@@ -197,12 +198,12 @@ def _forward_pass(
         own_q, own_qd = c2 == i, c2 == n + i
         dV = jnp.where(own_q, adVS[:, None], jnp.where(own_qd, S[:, None], Z[:, oV:oA]))
         adS_dV = jnp.where(own_q, (adS_i @ adVS)[:, None], adS_XdV)  # ad_S S = 0
-        dA = Z[:, oA:] - _pad_cols(qd_i * adS_dV, 3 * n)
-        dA = dA + jnp.where(c3 == i, (-adS_i @ XA)[:, None], 0.0)
-        dA = jnp.where(c3 == n + i, dA + adVS[:, None], jnp.where(c3 == 2 * n + i, S[:, None], dA))
+        dA = Z[:, oA:] - qd_i * adS_dV + jnp.where(c2 == i, (-adS_i @ XA)[:, None], 0.0)
+        dA = jnp.where(own_qd, dA + adVS[:, None], dA)
         GV = G @ V
         f = G @ A - lie.ad_dual_apply(V, GV) - fe
-        df = G @ dA - _pad_cols((_bar(GV) + lie.ad_dual_product(V, G)) @ dV, 3 * n)
+        df = G @ jnp.concatenate([dA, dV[:, n:]], 1)
+        df = df - _pad_cols((_bar(GV) + lie.ad_dual_product(V, G)) @ dV, 3 * n)
         Z = jnp.concatenate([V[:, None], A[:, None], dV, dA], 1)
         return Z, jnp.concatenate([f[:, None], df], 1)
 
@@ -210,7 +211,8 @@ def _forward_pass(
     xs = (X, adS @ X, model.screws, adS, model.inertias, fe, qd, qdd, np.arange(n))
     base = (base, jnp.zeros((6, 1 + 3 * n), X.dtype))
     Z, fdf = forward_walk(model, step, base, xs)
-    return _Jet(V=Z[:, :, 0], A=Z[:, :, 1], dV=Z[:, :, oV:oA], dA=Z[:, :, oA:], f=fdf[:, :, 0],
+    dA = jnp.concatenate([Z[:, :, oA:], Z[:, :, oV + n : oA]], 2)
+    return _Jet(V=Z[:, :, 0], A=Z[:, :, 1], dV=Z[:, :, oV:oA], dA=dA, f=fdf[:, :, 0],
                 df=fdf[:, :, 1:])
 
 
