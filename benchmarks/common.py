@@ -233,7 +233,7 @@ def xml_of(name: str) -> str:
     raise KeyError(f"no MJCF for model {name!r}")
 
 
-def rigid_robot(name: str):
+def rigid_robot(name: str) -> "lie_opt.Model":
     """Robot ``name`` of ``lie_opt.robots``, rigid: joint damping, armature and stiffness zeroed
     (terms Pinocchio's rnea does not model)."""
     import lie_opt

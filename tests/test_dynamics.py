@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+import scipy.linalg
 from hypothesis import HealthCheck, given, settings
 from tolerances import assert_close
 
@@ -390,6 +391,25 @@ def test_gravity_bias_and_forward_dynamics(name):
         assert_close(got["bias"][k], ref["bias"][k], "id_vs_mujoco", f"{name} bias {k}")
         assert_close(got["tau_plain"][k], ref["tau"][k], "id_vs_mujoco", f"{name} tau {k}")
         assert_close(got["qdd_fd"][k], s["qdd"][k], "forward_inverse_roundtrip", f"{name} fd {k}")
+
+
+def test_joint_transforms_and_adjoints_are_the_exponentials():
+    """The closed forms M + s M [S] + c M [S]^2 and (1 - s ad_S + c ad_S^2) Ad_{M^-1} equal
+    M exp([S] q) and its Ad^-1 (the matrix exponential, independent of the closed form), on
+    hinges and slides, at zero, tiny, half-turn and large angles."""
+    from lie_opt._src.dynamics import joint_adjoints, joint_transforms
+
+    _, model = CASES["chain7_passive"]()
+    kinds = set(model.joint_kinds)
+    assert kinds == {"revolute", "prismatic"}, kinds
+    S = np.asarray(lie.twist_hat(model.screws))
+    rng = np.random.default_rng(31)
+    for q in [np.zeros(model.n), np.full(model.n, 1e-8), np.full(model.n, np.pi),
+              np.full(model.n, -10.0), rng.uniform(-3, 3, model.n)]:
+        T_ref = np.stack([np.asarray(model.home[i]) @ scipy.linalg.expm(S[i] * q[i]) for i in range(model.n)])
+        assert_close(joint_transforms(model, jnp.asarray(q)), T_ref, "lie_identity", f"T at {q[0]:.3g}")
+        assert_close(joint_adjoints(model, jnp.asarray(q)), lie.Ad(np.linalg.inv(T_ref)),
+                     "lie_identity", f"X at {q[0]:.3g}")
 
 
 @pytest.mark.parametrize("name", ALL)

@@ -199,6 +199,7 @@ def test_compose_and_small_matmul_are_the_matrix_products():
     T2 = np.stack([_frame(rng) for _ in range(6)]).reshape(2, 3, 4, 4)
     assert_close(lie.compose(T1, T2), T1 @ T2, "lie_identity", "compose")
     assert_close(lie.compose(np.eye(4), T2), T2, "lie_identity", "compose with the identity")
+    assert_close(lie.compose(T1, np.eye(4)), T1, "lie_identity", "compose, the identity on the right")
     A, B = rng.normal(size=(2, 3, 5, 4)), rng.normal(size=(2, 3, 4, 6))
     assert_close(lie.small_matmul(A, B), A @ B, "lie_identity", "small_matmul")
     assert_close(lie.small_matmul(A, B[0, 0]), A @ B[0, 0], "lie_identity", "small_matmul broadcast")

@@ -291,9 +291,9 @@ MUTATIONS: dict[str, Mutation] = {
     # --- tree dynamics and derivatives
     "exp_half_angle_lost": Mutation(  # sin^2(q/2) for 1 - cos q in the closed-form exponential
         S + "dynamics.py",
-        "b = jnp.where(revolute, 2.0 * jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))",
-        "b = jnp.where(revolute, jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))",
-        (T + "test_dynamics.py",)),
+        "c = jnp.where(revolute, 2.0 * jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))",
+        "c = jnp.where(revolute, jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))",
+        (T + "test_dynamics.py::test_joint_transforms_and_adjoints_are_the_exponentials",)),
     "compose_subtracts_the_offset": Mutation(  # p_ac = R_ab p_bc - p_ab
         S + "lie.py",
         "p = small_matmul(R_ab, T_bc[..., :3, 3:]) + T_ab[..., :3, 3:]",
@@ -301,9 +301,19 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_lie.py::test_compose_and_small_matmul_are_the_matrix_products",)),
     "adjoint_turns_forward": Mutation(  # exp(+q ad_S) for exp(-q ad_S) in X_i
         S + "dynamics.py",
-        "return X0 - a[:, None, None] * X1 + b[:, None, None] * X2",
-        "return X0 + a[:, None, None] * X1 + b[:, None, None] * X2",
-        (T + "test_dynamics.py",)),
+        "return X0 - s[:, None, None] * X1 + c[:, None, None] * X2",
+        "return X0 + s[:, None, None] * X1 + c[:, None, None] * X2",
+        (T + "test_dynamics.py::test_inverse_dynamics_matches_mj_inverse",)),
+    "transform_turns_backward": Mutation(  # M exp(-[S] q) for M exp([S] q) in T_i
+        S + "dynamics.py",
+        "return model.home + s[:, None, None] * MS + c[:, None, None] * (MS @ S)",
+        "return model.home - s[:, None, None] * MS + c[:, None, None] * (MS @ S)",
+        (T + "test_dynamics.py::test_joint_transforms_and_adjoints_are_the_exponentials",)),
+    "qdd_columns_from_q": Mutation(  # Vdot's qdd columns taken from V's q columns, not qd's
+        S + "derivatives.py",
+        "df = G @ jnp.concatenate([dA, dV[:, n:]], 1)",
+        "df = G @ jnp.concatenate([dA, dV[:, :n]], 1)",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
     "subtree_sums_of_a_chain": Mutation(  # each link adds into the previous one, not its parent
         S + "derivatives.py",
         "            acc[p] = acc[p] + acc[i]",

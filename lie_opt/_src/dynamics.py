@@ -38,34 +38,47 @@ class ForwardPass(NamedTuple):
 
 
 def _exp_coefficients(model: Model, q: Array) -> tuple[Array, Array]:
-    """(a, b), each (n,), with exp([S_i] q_i) = 1 + a_i [S_i] + b_i [S_i]^2 for every joint:
-    (sin q, 1 - cos q) for a revolute screw ([S]^3 = -[S]), (q, 0) for a prismatic one
-    ([S]^2 = 0); docs/dynamics.md §1."""
+    """(s, c), each (n,), with exp([S_i] q_i) = 1 + s_i [S_i] + c_i [S_i]^2 for every joint:
+    (sin q, 1 - cos q) for a revolute screw without pitch ([S]^3 = -[S]), (q, 0) for a
+    prismatic one ([S]^2 = 0), the screws ``Model.build`` accepts; docs/dynamics.md §1."""
     revolute = np.array([k == "revolute" for k in model.joint_kinds])
-    a = jnp.where(revolute, jnp.sin(q), q)
-    b = jnp.where(revolute, 2.0 * jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))  # 1 - cos q, exact
-    return a, b
+    s = jnp.where(revolute, jnp.sin(q), q)
+    c = jnp.where(revolute, 2.0 * jnp.sin(0.5 * q) ** 2, jnp.zeros_like(q))  # 1 - cos q
+    return s, c
 
 
 @jax.jit
 def joint_transforms(model: Model, q: Array) -> Array:
-    """T_parent_i(q_i) = M_i exp([S_i] q_i) = M_i + a_i M_i [S_i] + b_i M_i [S_i]^2 for every
-    link, (n, 4, 4) (eq. [21]; a, b from :func:`_exp_coefficients`)."""
+    """T_parent_i(q_i) = M_i exp([S_i] q_i) = M_i + s_i M_i [S_i] + c_i M_i [S_i]^2 for every
+    link (eq. [21]; s, c from :func:`_exp_coefficients`, exact for the screws ``Model.build``
+    accepts: unit axis and no pitch, or a unit slide).
+
+    Args:
+      q: (n,) joint positions.
+    Returns:
+      (n, 4, 4) joint transforms, link i's coordinates to its parent's.
+    """
     S = lie.twist_hat(model.screws)
     MS = model.home @ S
-    a, b = _exp_coefficients(model, q)
-    return model.home + a[:, None, None] * MS + b[:, None, None] * (MS @ S)
+    s, c = _exp_coefficients(model, q)
+    return model.home + s[:, None, None] * MS + c[:, None, None] * (MS @ S)
 
 
 def joint_adjoints(model: Model, q: Array) -> Array:
     """X_i = Ad_{T_parent_i(q_i)^-1} = exp(-q_i ad_{S_i}) Ad_{M_i^-1}
-    = (1 - a_i ad_{S_i} + b_i ad_{S_i}^2) Ad_{M_i^-1} for every link, (n, 6, 6) (eq. [21];
-    ad_S^3 = -ad_S for a revolute screw, ad_S^2 = 0 for a prismatic one)."""
+    = (1 - s_i ad_{S_i} + c_i ad_{S_i}^2) Ad_{M_i^-1} for every link (eq. [21]; ad_S^3 = -ad_S
+    for a revolute screw without pitch, ad_S^2 = 0 for a prismatic one).
+
+    Args:
+      q: (n,) joint positions.
+    Returns:
+      (n, 6, 6) adjoints, parent twists to link i's coordinates.
+    """
     X0 = lie.Ad_inv(model.home)
     X1 = lie.ad(model.screws) @ X0
     X2 = lie.ad(model.screws) @ X1
-    a, b = _exp_coefficients(model, q)
-    return X0 - a[:, None, None] * X1 + b[:, None, None] * X2
+    s, c = _exp_coefficients(model, q)
+    return X0 - s[:, None, None] * X1 + c[:, None, None] * X2
 
 
 def _forward_pass(model: Model, q: Array, qd: Array, qdd: Array) -> ForwardPass:

@@ -274,12 +274,19 @@ def _matvec(A: Array, v: Array) -> Array:
 
 
 def compose(T_ab: ArrayLike, T_bc: ArrayLike) -> Array:
-    """T_ac = T_ab T_bc for poses (..., 4, 4), as R_ab R_bc and R_ab p_bc + p_ab."""
+    """T_ac = T_ab T_bc for poses, as R_ab R_bc and R_ab p_bc + p_ab.
+
+    Args:
+      T_ab, T_bc: (..., 4, 4) poses; leading axes broadcast.
+    Returns:
+      (..., 4, 4) T_ac.
+    """
     T_ab, T_bc = jnp.asarray(T_ab), jnp.asarray(T_bc)
     R_ab = T_ab[..., :3, :3]
     R = small_matmul(R_ab, T_bc[..., :3, :3])
     p = small_matmul(R_ab, T_bc[..., :3, 3:]) + T_ab[..., :3, 3:]
-    return jnp.concatenate([jnp.concatenate([R, p], -1), T_bc[..., 3:, :]], -2)
+    last = jnp.broadcast_to(jnp.eye(4, dtype=R.dtype)[3:], R.shape[:-2] + (1, 4))
+    return jnp.concatenate([jnp.concatenate([R, p], -1), last], -2)
 
 
 def transform_inertia(T: ArrayLike, G: ArrayLike) -> Array:
