@@ -4,7 +4,7 @@ can be set against the device's FLOP and memory-bandwidth limits.
 
     python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
            [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
-           [--walk auto|loop|scan] [--chunk K]
+           [--walk auto|loop|scan] [--chunk K] [--passes id first contracted]
 
 Each pass is jit(vmap(pass)) over ``batch`` random states (|q|, |qd|, |qdd| <= 1); time is the
 median of repeated calls after compilation; FLOPs and bytes come from the compiled program's
@@ -46,6 +46,8 @@ def main(argv=None) -> int:
                     help="the models' tree_walk (default: each model's own, 'auto')")
     ap.add_argument("--chunk", type=int, default=None,
                     help="also time each pass mapped over chunks of this many states")
+    ap.add_argument("--passes", nargs="+", choices=PASSES, default=list(PASSES),
+                    help="which passes to time (default: all)")
     args = ap.parse_args(argv)
     jax = common.setup_jax(args.device, args.dtype)
     import jax.numpy as jnp
@@ -65,7 +67,7 @@ def main(argv=None) -> int:
             "contracted": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_contracted_hessian(model, q, qd, qdd, lam),
         }
         X = [jnp.asarray(a) for a in np.random.default_rng(0).uniform(-1, 1, (4, args.batch, n))]
-        for quantity in PASSES:
+        for quantity in args.passes:
             f = jax.jit(jax.vmap(fns[quantity]))
             t0 = time.perf_counter()
             try:

@@ -40,9 +40,12 @@ TOL = {
     # so batch and solo costs agree to rounding of the quadrature sum (relative).
     "batch_vs_solo_cost": 1e-10,
     # The stored (exported, then compiled) solve against the same solve traced under a jit: the
-    # same operations, but XLA fuses the two modules' loops differently, so a few iterations'
-    # rounding differs by ulps (measured 1.4e-16 relative after two steepest-descent steps).
-    "stored_vs_traced": 1e-13,
+    # same operations, but XLA fuses the two modules' loops differently, so each iteration's
+    # rounding differs by ulps, and unconverged Newton iterations amplify them: a 1e-15 relative
+    # change of the start moves the two-link batch's parameters by 1.4e-12 relative after five
+    # iterations (the two programs differ by up to 1.7e-13 there, 1.4e-16 after two
+    # steepest-descent steps).
+    "stored_vs_traced": 1e-12,
     # The same program compiled at LLVM's optimization levels 0 and 2 (with LIE_OPT_TEST_XLA_OPT=1;
     # the suite's default compiles both at 0): the same operations, but LLVM may fuse
     # multiply-adds and vectorize sums differently; ulps per iteration, as above.

@@ -50,10 +50,15 @@ MUTATIONS: dict[str, Mutation] = {
         "lam_mod = jnp.maximum(jnp.abs(lam), floor)",
         "lam_mod = jnp.abs(lam) + 1.0",
         (T + "test_solvers.py",)),
-    "shared_jacobian_loses_joint_terms": Mutation(  # no armature/damping/stiffness in dtau/dx
+    "multiplier_twist_without_ancestors": Mutation(  # Lam_i = S_i lam_i, not a sum up the tree
         S + "derivatives.py",
-        "D = jnp.einsum(\"ja,jab->jb\", S, dF) + jnp.tile(jnp.eye(n, dtype=q.dtype), (1, 3)) * diag",
-        "D = jnp.einsum(\"ja,jab->jb\", S, dF)",
+        "Lam = anc @ (S * lam[:, None])",
+        "Lam = S * lam[:, None]",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "contracted_sweep_loses_coriolis_weight": Mutation(  # -qd ad*_S alphabar not moved onto V^ab
+        S + "derivatives.py",
+        "_subtree_sums(model, beta - qd[:, None] * ua)",
+        "_subtree_sums(model, beta)",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     "shared_weights_see_no_torques": Mutation(  # the multipliers formed from zero torques
         S + "derivatives.py",
@@ -352,13 +357,13 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_problem.py::test_closed_chain_cost_hessian_shares_terms_exactly",)),
     "first_derivatives_factor_2": Mutation(  # dtau/dq doubled
         S + "derivatives.py",
-        "dq = block(a, Sdot, ",
-        "dq = 2 * block(a, Sdot, ",
+        "dtau = _pair_block(model, w, w.S, cols, D)",
+        "dtau = _pair_block(model, w, w.S, cols, D).at[:, :n].multiply(2.0)",
         (T + "test_derivatives.py",)),
     "first_derivatives_factor_2/mujoco_fd": Mutation(
         S + "derivatives.py",
-        "dq = block(a, Sdot, ",
-        "dq = 2 * block(a, Sdot, ",
+        "dtau = _pair_block(model, w, w.S, cols, D)",
+        "dtau = _pair_block(model, w, w.S, cols, D).at[:, :n].multiply(2.0)",
         (T + "test_derivatives.py::test_first_derivatives_match_mujoco_inverse_fd",)),
     # --- splines
     "spline_basis_swapped": Mutation(  # Cox-de Boor's left/right coefficients exchanged

@@ -10,18 +10,18 @@ Shapes and axis order:
   * second derivatives: ``d2tau_dx2[i, a, b] = d^2 tau_i / d x_a d x_b``, (n, 3n, 3n);
   * contracted Hessian: ``H[a, b] = sum_i lam_i d^2 tau_i / d x_a d x_b``, (3n, 3n).
 
-First derivatives (:func:`first_order`) are taken in world coordinates, where every quantity
-of joint k's subtree moves rigidly with q_k: per-link 6 x 6 terms, subtree sums and (n x n)
-contractions, no per-link derivative carries (docs/dynamics.md §4). The
-second-order passes extend that body-frame recursion. Primed per-link quantities are carried as
-matrices with one column per parameter: V' (6, 2n) (twists do not depend on qdd), Vdot' and
-F' (6, 3n), Lambda' (6, n) (it depends on q only).
-Each walk carries ONE 6 x W matrix per link (values and derivatives side by side), so a link
-costs one product with its 6 x 6 adjoint. Each joint's own parameters enter as single columns
-(or rows): a select on the column index, fused by XLA into one elementwise pass, or an in-place
-``dynamic_update_slice`` (``_add``), never a matrix product with one-hot vectors. The
-adjoints X_i are computed once (``_kinematics``). Every pass has an autodiff twin in
-:mod:`lie_opt.autodiff`; the tests compare the two.
+First derivatives (:func:`first_order`) and the contracted Hessian are taken in world
+coordinates, where every quantity of joint k's subtree moves rigidly with q_k: per-link 6 x 6
+terms, subtree sums and (n x n) contractions, no per-link derivative carries (docs/dynamics.md
+§4, §6). The full second-order tensor extends the body-frame recursion of eqs. [53]-[56]:
+primed per-link quantities are carried as matrices with one column per parameter, V' (6, 2n)
+(twists do not depend on qdd), Vdot' and F' (6, 3n). Each walk carries ONE 6 x W matrix per
+link (values and derivatives side by side), so a link costs one product with its 6 x 6 adjoint.
+Each joint's own parameters enter as single columns (or rows): a select on the column index,
+fused by XLA into one elementwise pass, or an in-place ``dynamic_update_slice`` (``_add``),
+never a matrix product with one-hot vectors. The adjoints X_i are computed once
+(``_kinematics``). Every pass has an autodiff twin in :mod:`lie_opt.autodiff`; the tests
+compare the two.
 """
 
 from __future__ import annotations
@@ -116,18 +116,24 @@ def _outer_sum(A: Array, B: Array) -> Array:
 SUBTREE_ADDITIONS_MAX_LINKS = 16
 
 
-def _subtree_sums(model: Model, x: Array) -> Array:
-    """sum of x over each link's subtree (the link and its descendants), (n, ...) -> (n, ...):
-    ``einsum("ij,i...->j...", ancestor_mask(model), x)``, up to SUBTREE_ADDITIONS_MAX_LINKS links
-    as n - 1 additions from the leaves up (links are in topological order)."""
+def _subtree_sums(model: Model, *xs: Array) -> Array | tuple[Array, ...]:
+    """sum of each x over each link's subtree (the link and its descendants), (n, ...) ->
+    (n, ...): ``einsum("ij,i...->j...", ancestor_mask(model), x)``, up to
+    SUBTREE_ADDITIONS_MAX_LINKS links as n - 1 additions from the leaves up (links are in
+    topological order). Several arrays are summed side by side, as one (n, k) array."""
+    flat = jnp.concatenate([x.reshape(model.n, -1) for x in xs], 1)
     if model.n > SUBTREE_ADDITIONS_MAX_LINKS:
-        return jnp.einsum("ij,i...->j...", ancestor_mask(model), x)
-    acc = [x[i] for i in range(model.n)]
-    for i in reversed(range(1, model.n)):
-        p = model.parents[i]
-        if p >= 0:
-            acc[p] = acc[p] + acc[i]
-    return jnp.stack(acc)
+        out = ancestor_mask(model).T @ flat
+    else:
+        acc = [flat[i] for i in range(model.n)]
+        for i in reversed(range(1, model.n)):
+            p = model.parents[i]
+            if p >= 0:
+                acc[p] = acc[p] + acc[i]
+        out = jnp.stack(acc)
+    sizes = np.cumsum([x[0].size for x in xs])[:-1]
+    parts = tuple(y.reshape(x.shape) for x, y in zip(xs, jnp.split(out, sizes, 1)))
+    return parts if len(xs) > 1 else parts[0]
 
 
 # ----------------------------------------------------------------------------- first order
@@ -216,25 +222,6 @@ def _forward_pass(
                 df=fdf[:, :, 1:])
 
 
-def _multiplier_pass(model: Model, X: Array, adS: Array, lam: Array) -> tuple[Array, Array]:
-    """Lambda_i = X_i Lambda_p + S_i lam_i (V with qd replaced by lam, docs/dynamics.md §6) and
-    Lambda_i' = X_i Lambda_p' + ad_{Lambda_i} S_i q_i' (it depends on q only): (n, 6), (n, 6, n).
-    One (6, 1 + n) carry per link."""
-    n = model.n
-    cols = np.arange(n)
-
-    def step(parent, x):
-        X_i, S, adS_i, lam_i, i = x
-        Z = X_i @ parent
-        L = Z[:, 0] + S * lam_i
-        dL = jnp.where(cols == i, (-adS_i @ L)[:, None], Z[:, 1:])  # ad_L S = -ad_S L
-        return jnp.concatenate([L[:, None], dL], 1)
-
-    Z = forward_walk(model, step, jnp.zeros((6, 1 + n), X.dtype),
-                     (X, model.screws, adS, lam, np.arange(n)))
-    return Z[:, :, 0], Z[:, :, 1:]
-
-
 def _backward_pass(model: Model, X: Array, adS: Array, jet: _Jet):
     """F_i = sum_c Ad*_{T_c^-1} F_c + f_i and (eqs. [55]-[56])
     F_i' = sum_c Ad*_{T_c^-1} (F_c' - ad*_{S_c} F_c q_c') + f_i'; one (6, 1 + 3n) carry per link.
@@ -262,22 +249,34 @@ def _body_jets(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | Non
     return X, adS, jet, F, dF
 
 
-def _first_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None):
-    """tau (n,) and dtau/dx (n, 3n) in world coordinates: one walk for the poses, per-link
-    6 x 6 terms, subtree sums and (n x n) contractions with the ancestor mask (docs/dynamics.md
-    §4; the derivatives of eqs. [21]-[25])."""
-    n = model.n
+class _World(NamedTuple):
+    """World-frame terms of one state (docs/dynamics.md §4), leading axis n (links / joints)."""
+
+    S: Array  # (n, 6)        joint screws S_k
+    V: Array  # (n, 6)        link twists V_i
+    Sdot: Array  # (n, 6)     ad_{V_p(k)} S_k
+    a: Array  # (n, 6)        ad_{V_p(k)} Sdot_k - ad_{S_k} A_p(k)
+    A: Array  # (n, 6)        link accelerations A_i (gravity as a base acceleration)
+    G: Array  # (n, 6, 6)     link inertias G_i
+    GV: Array  # (n, 6)       G_i V_i
+    f: Array  # (n, 6)        link wrenches f_i
+    Fs: Array  # (n, 6)       subtree sums of f (the RNEA wrenches F_j)
+    Gs: Array  # (n, 6, 6)    subtree sums of G (composite inertias)
+    Bs: Array  # (n, 6, 6)    subtree sums of B = G ad_V + bar(G V) + ad*_V G
+
+
+def _world_terms(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None) -> _World:
+    """The world recursions of docs/dynamics.md §4: one walk for the poses, the rest per link
+    and by the ancestor mask."""
     dt = q.dtype
     T, S = space_frames(model, q)
     anc = ancestor_mask(model)  # anc[j, k]: k is j or an ancestor of j
-    up, down = anc, anc.T - np.eye(n)  # [j, k]: k ancestor of j (or j) | k strict descendant
     V = anc @ (S * qd[:, None])
     Vp = V - S * qd[:, None]
     Sdot = lie.bracket(Vp, S)  # ad_{V_p} S
     base = jnp.concatenate([jnp.zeros(3, dt), -model.gravity.astype(dt)])  # gravity as base acc.
     own = S * qdd[:, None] + Sdot * qd[:, None]  # joint i's own part of Vdot_i
     A = base + anc @ own
-    Ap = A - own
     G = lie.transform_inertia(T, model.inertias)
     GV = _mv(G, V)
     Y = lie.ad_dual_product(V, G)  # ad*_V G; G ad_V = Y^T (G symmetric)
@@ -285,23 +284,55 @@ def _first_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | N
     if f_ext is not None:
         f = f - lie.Ad_dual_inv_apply(T, f_ext)
     B = Y + jnp.swapaxes(Y, -1, -2) + _bar(GV)
-    Fs, Gs, Bs = (_subtree_sums(model, x) for x in (f, G, B))
-    a = lie.bracket(Vp, Sdot) - lie.bracket(S, Ap)
-    PG = _mv(Gs, S)  # Gs_j^T S_j (= Gs_j S_j)
-    PB = _mv(jnp.swapaxes(Bs, -1, -2), S)  # Bs_j^T S_j
+    Fs, Gs, Bs = _subtree_sums(model, f, G, B)
+    a = lie.bracket(Vp, Sdot) - lie.bracket(S, A - own)
+    return _World(S=S, V=V, Sdot=Sdot, a=a, A=A, G=G, GV=GV, f=f, Fs=Fs, Gs=Gs, Bs=Bs)
 
-    def block(u: Array, w: Array, d: Array) -> Array:
-        """[j, k] = S_j . (Gs_j u_k - Bs_j w_k) for k up the tree from j, S_j . d_k below it."""
-        return up * (_outer_sum(PG, u) - _outer_sum(PB, w)) + down * _outer_sum(S, d)
 
-    dq = block(a, Sdot, -lie.ad_dual_apply(S, Fs) + _mv(Gs, a) - _mv(Bs, Sdot))
-    dqd = block(2 * Sdot, S, 2 * _mv(Gs, Sdot) - _mv(Bs, S))
-    dqdd = block(S, jnp.zeros_like(S), _mv(Gs, S))
-    tau = jnp.einsum("ja,ja->j", S, Fs) + joint_space_terms(model, q, qd, qdd)
-    dtau = jnp.concatenate([dq, dqd, dqdd], 1)
+def _columns(w: _World) -> list[tuple[Array, Array | None]]:
+    """Per-joint vectors (u_k, w_k), each (n, 6), for the q, qd and qdd columns: the world form
+    of d Vdot_i / dx_c is u_c + ad_{w_c} V_i for c's joint up the tree from link i, and w_c is
+    that of d V_i / dx_c (docs/dynamics.md §4, §6); w is None (zero) for qdd."""
+    return [(w.a, w.Sdot), (2 * w.Sdot, w.S), (w.S, None)]
+
+
+def _own_blocks(w: _World, cols) -> list[Array]:
+    """d_k = Gs_k u_k - Bs_k w_k for each column kind of :func:`_columns`, (n, 6) each."""
+    return [_mv(w.Gs, u) - (0.0 if v is None else _mv(w.Bs, v)) for u, v in cols]
+
+
+def _pair_block(model: Model, w: _World, R: Array, cols, D: list[Array]) -> Array:
+    """[j, c] = R_j . (Gs_j u_c - Bs_j w_c) where c's joint k is up the tree from j (j
+    included), R_j . d_c where k is a strict descendant of j, zero elsewhere: R (n, 6), cols and
+    D per column kind (q, qd, qdd) -> (n, 3n) (docs/dynamics.md §4)."""
+    anc = ancestor_mask(model)
+    up, down = anc, anc.T - np.eye(model.n)
+    PG, PB = _mv(w.Gs, R), _mv(jnp.swapaxes(w.Bs, -1, -2), R)
+    return jnp.concatenate([
+        up * (_outer_sum(PG, u) - (0.0 if v is None else _outer_sum(PB, v)))
+        + down * _outer_sum(R, d)
+        for (u, v), d in zip(cols, D)], 1)
+
+
+def _first_order_terms(model: Model, w: _World, q: Array, qd: Array, qdd: Array):
+    """tau (n,) and dtau/dx (n, 3n) from the world terms (docs/dynamics.md §4; the derivatives
+    of eqs. [21]-[25]), joint-space terms included."""
+    n, dt = model.n, q.dtype
+    cols = _columns(w)
+    D = _own_blocks(w, cols)
+    D[0] = D[0] - lie.ad_dual_apply(w.S, w.Fs)  # q columns: -ad*_S F turns with q_k
+    tau = jnp.einsum("ja,ja->j", w.S, w.Fs) + joint_space_terms(model, q, qd, qdd)
+    dtau = _pair_block(model, w, w.S, cols, D)
     # Joint-space terms are diagonal in each block: stiffness (q), damping (qd), armature (qdd).
     diag = jnp.concatenate([model.stiffness, model.damping, model.armature]).astype(dt)
     return tau, dtau + jnp.tile(jnp.eye(n, dtype=dt), (1, 3)) * diag
+
+
+def _first_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None):
+    """tau (n,) and dtau/dx (n, 3n) in world coordinates: one walk for the poses, per-link
+    6 x 6 terms, subtree sums and (n x n) contractions with the ancestor mask (docs/dynamics.md
+    §4; the derivatives of eqs. [21]-[25])."""
+    return _first_order_terms(model, _world_terms(model, q, qd, qdd, f_ext), q, qd, qdd)
 
 
 def first_order(
@@ -423,84 +454,53 @@ def inverse_dynamics_second_derivatives(
 
 
 # ----------------------------------------------------------------------------- contracted
-def _contracted(
-    model: Model, q: Array, qd: Array, qdd: Array, lam: Array, f_ext: Array | None
-) -> Array:
-    X, adS = _kinematics(model, q)
-    jet = _forward_pass(model, X, adS, qd, qdd, f_ext)
-    return _contracted_terms(model, X, adS, jet, qd, qdd, *_multiplier_pass(model, X, adS, lam))
-
-
-def _torques_jacobian_contracted(model: Model, q: Array, qd: Array, qdd: Array, weights,
-                                 f_ext: Array | None) -> tuple[Array, Array, Array]:
-    """tau (n,), dtau/dx (n, 3n) and lam . d2tau/dx2 (3n, 3n) with lam = weights(tau, dtau/dx),
-    from one forward pass of the body-frame jets: its backward pass gives tau and its Jacobian
-    (eqs. [55]-[56]), the multipliers' walk and the adjoint sweep the contracted Hessian."""
-    X, adS = _kinematics(model, q)
-    jet = _forward_pass(model, X, adS, qd, qdd, f_ext)
-    F, dF = _backward_pass(model, X, adS, jet)
-    S, n = model.screws, model.n
-    tau = jnp.einsum("ja,ja->j", S, F) + joint_space_terms(model, q, qd, qdd)
-    diag = jnp.concatenate([model.stiffness, model.damping, model.armature]).astype(q.dtype)
-    D = jnp.einsum("ja,jab->jb", S, dF) + jnp.tile(jnp.eye(n, dtype=q.dtype), (1, 3)) * diag
-    lam = weights(tau, D)
-    H = _contracted_terms(model, X, adS, jet, qd, qdd, *_multiplier_pass(model, X, adS, lam))
-    return tau, D, H
-
-
-def _contracted_terms(model: Model, X: Array, adS: Array, jet: _Jet, qd: Array, qdd: Array,
-                      Lam: Array, dLam: Array) -> Array:
-    """lam . d2tau/dx2 (3n, 3n) from the first-order jets and the multipliers' Lambda, Lambda'
-    (:func:`_multiplier_pass`): bilinear terms, one adjoint backward sweep of 6-vectors and
-    each joint's local terms (docs/dynamics.md §6)."""
+def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array) -> Array:
+    """lam . d2tau/dx2 (3n, 3n) from the world terms: the body-frame contraction of
+    docs/dynamics.md §6 with every jet in its world form, so that each is a per-column vector
+    masked by the ancestor relation and every sum over links a subtree sum or an outer product
+    (docs/dynamics.md §6)."""
     n = model.n
-    G, S = model.inertias, model.screws
-    adSt = jnp.swapaxes(adS, -1, -2)
-    f, df, GV = jet.f, jet.df, _mv(G, jet.V)
+    anc = ancestor_mask(model)
+    S, V, G = w.S, w.V, w.G
+    cols = _columns(w)  # d Vdot_i/dx_c = u_c + ad_{w_c} V_i, d V_i/dx_c = w_c (c's joint <= i)
+    zero = jnp.zeros_like(S)
+    U = jnp.concatenate([u for u, _ in cols])
+    W = jnp.concatenate([zero if v is None else v for _, v in cols])
+    Lam = anc @ (S * lam[:, None])  # Lam_i = sum_{j <= i} lam_j S_j, the multipliers' twist
+    L = lie.bracket(Lam - S * lam[:, None], S)  # d Lam_i/dq_k = ad_{Lam_p(k)} S_k (k <= i)
 
-    # Bilinear part: Lam^a . f^b + Lam^b . f^a (P + P^T; rows q only, Lam = Lam(q)) and
-    # -Lam . (ad*_{V^a} G V^b + ad*_{V^b} G V^a) = V'^T (ad*_Lam G + G ad_Lam) V'.
-    P = jnp.einsum("jka,jkb->ab", dLam, df)  # (n, 3n)
+    # Bilinear part P = sum_j Lam_j'^T f_j' (q rows): f_j' = G_j u_c - B_j w_c summed over the
+    # links below both j's and c's joints.
+    P = _pair_block(model, w, L, cols, _own_blocks(w, cols))
+    # V'^T K V' with K = ad*_Lam G + G ad_Lam (symmetric): v_a . Ks_l v_b, l the deeper joint.
     K = lie.ad_dual_product(Lam, G)
-    K = K + jnp.swapaxes(K, -1, -2)
-    VKV = jnp.einsum("jka,jkb->ab", jet.dV, K @ jet.dV)  # (2n, 2n), symmetric
-
-    # Weights of the second derivatives in sum_j [Lam_j . f_j^ab + Lam_j^ab . f_j]:
-    # alpha . Vdot^ab, beta . V^ab, gamma . Lam^ab (gamma = f).
     alpha = _mv(G, Lam)
-    beta = _mv(_bar(GV), Lam) + _mv(G, lie.bracket(Lam, jet.V))  # ad*_Lam G V + G ad_Lam V
+    Ks, abar = _subtree_sums(model, K + jnp.swapaxes(K, -1, -2), alpha)
+    W2 = W[: 2 * n]  # the q and qd columns
+    KW = jnp.concatenate([_mv(Ks, w.Sdot), _mv(Ks, S)])
+    VKV = (np.tile(anc, (2, 2)) * _outer_sum(KW, W2)
+           + np.tile(anc.T - np.eye(n), (2, 2)) * _outer_sum(W2, KW))
 
-    def step(acc, x):
-        # Adjoint of Y_i^ab = X_i Y_p^ab + local_i: w_bar_i = w_i + sum_c X_c^T w_bar_c. The
-        # ad_{V^ab} S qd term of Vdot^ab moves -qd ad*_S alpha_bar onto V^ab's weight.
-        X_i, adSt_i, w_i, qd_i = x
-        a = acc[:, 0] + w_i[:, 0]
-        b = acc[:, 1] + w_i[:, 1] - qd_i * (adSt_i @ a)
-        g = acc[:, 2] + w_i[:, 2]  # = F_i, the RNEA wrench
-        out = jnp.stack([a, b, g], -1)
-        return out, X_i.T @ out
+    # Linear part: weights alpha . Vdot^ab + beta . V^ab + gamma . Lam^ab, swept to the root as
+    # subtree sums (the world form of the adjoint sweep); the ad_{V^ab} S qd term of Vdot^ab
+    # moves -qd ad*_S alphabar onto V^ab's weight; gammabar = F.
+    beta = _mv(_bar(w.GV), Lam) + _mv(G, lie.bracket(Lam, V))
+    ua = lie.ad_dual_apply(S, abar)
+    ub = lie.ad_dual_apply(S, _subtree_sums(model, beta - qd[:, None] * ua))
+    ug = lie.ad_dual_apply(S, w.Fs)
 
-    w = jnp.stack([alpha, beta, f], -1)
-    bar = backward_walk(model, step, jnp.zeros((6, 3), X.dtype), (X, adSt, w, qd))
-    ua, ub, ug = (_mv(adSt, bar[:, :, k]) for k in range(3))  # ad*_S (alpha, beta, gamma)_bar
-
-    # Local second-order terms of link j (those carrying q_j or qd_j) give rows of R, placed as
-    # R + R^T, and the (q_j, q_j) entries s_j from ad_S ad_S (X_j (.)_p). X_j V_p', X_j Vdot_p',
-    # X_j Lam_p' are V_j', Vdot_j', Lam_j' without joint j's own terms:
-    # X Vdot_p' = (Vdot' + qd ad_S V') masked, X V_p' = V' masked, X Lam_p' = Lam' masked.
-    uaa = _mv(adSt, ua)
-    w2 = jnp.einsum("jk,jkc->jc", ub + qd[:, None] * uaa, jet.dV)
-    Rq = -(
-        jnp.einsum("jk,jkc->jc", ua, jet.dA)
-        + _pad_cols(w2, 3 * n)
-        + _pad_cols(jnp.einsum("jk,jkc->jc", ug, dLam), 3 * n)
-    ) * _own_column_mask(n, 3 * n)
-    Rqd = -_pad_cols(jnp.einsum("jk,jkc->jc", ua, jet.dV), 3 * n)  # from ad_{V^a} S qd^b
-    XA = jet.A + qd[:, None] * _mv(adS, jet.V) - S * qdd[:, None]
+    # Local terms of joint j: a row in q_j over the columns of strict ancestors (ua . (u_c +
+    # ad_{w_c} V_j) + (ub + qd ad*_S ua) . w_c + ug . l_c), a row in qd_j over the q and qd
+    # columns of j and its ancestors (ua . w_c), and the (q_j, q_j) entries s_j.
+    strict = np.tile(anc - np.eye(n), (1, 3))
+    Rw = ub + qd[:, None] * lie.ad_dual_apply(S, ua) - lie.ad_dual_apply(V, ua)
+    Rq = -strict * (_outer_sum(ua, U) + _outer_sum(Rw, W) + _pad_cols(_outer_sum(ug, L), 3 * n))
+    Rqd = -_pad_cols(np.tile(anc, (1, 2)) * _outer_sum(ua, W2), 3 * n)
+    XA = w.A + qd[:, None] * lie.bracket(S, V) - S * qdd[:, None]
     s = (
-        jnp.einsum("jk,jk->j", ua, _mv(adS, XA))
-        + jnp.einsum("jk,jk->j", ub, _mv(adS, jet.V))
-        + jnp.einsum("jk,jk->j", ug, _mv(adS, Lam))
+        jnp.einsum("jk,jk->j", ua, lie.bracket(S, XA))
+        + jnp.einsum("jk,jk->j", ub, lie.bracket(S, V))
+        + jnp.einsum("jk,jk->j", ug, lie.bracket(S, Lam))
     )
 
     # H = M + M^T with M = P + R + VKV / 2 + diag(s) / 2.
@@ -508,6 +508,22 @@ def _contracted_terms(model: Model, X: Array, adS: Array, jet: _Jet, qd: Array, 
     M = jnp.concatenate([top, Rqd, jnp.zeros((n, 3 * n), top.dtype)])
     M = M + jnp.pad(0.5 * VKV, [(0, n), (0, n)])
     return M + M.T
+
+
+def _contracted(
+    model: Model, q: Array, qd: Array, qdd: Array, lam: Array, f_ext: Array | None
+) -> Array:
+    return _contracted_terms(model, _world_terms(model, q, qd, qdd, f_ext), qd, qdd, lam)
+
+
+def _torques_jacobian_contracted(model: Model, q: Array, qd: Array, qdd: Array, weights,
+                                 f_ext: Array | None) -> tuple[Array, Array, Array]:
+    """tau (n,), dtau/dx (n, 3n) and lam . d2tau/dx2 (3n, 3n) with lam = weights(tau, dtau/dx),
+    from one set of world terms (docs/dynamics.md §4, §6)."""
+    w = _world_terms(model, q, qd, qdd, f_ext)
+    tau, D = _first_order_terms(model, w, q, qd, qdd)
+    lam = weights(tau, D)
+    return tau, D, _contracted_terms(model, w, qd, qdd, lam)
 
 
 def inverse_dynamics_contracted_hessian(
@@ -525,9 +541,9 @@ def inverse_dynamics_contracted_hessian(
     ``method="autodiff"``: :func:`lie_opt.autodiff.inverse_dynamics_contracted_hessian_autodiff`,
     i.e. ``jax.jacfwd(jax.grad(lambda x: lam @ tau(x)))(x)``, which the analytic pass equals.
 
-    The analytic pass differentiates phi = lam . tau = sum_j Lam_j . f_j twice: one forward
-    first-order pass and one adjoint backward sweep of 6-vectors, O(n^3) flops, O(n^2) memory
-    (docs/dynamics.md §6).
+    The analytic pass differentiates phi = lam . tau = sum_j Lam_j . f_j twice, every jet in
+    world coordinates: the world terms of :func:`first_order`, subtree sums and outer products,
+    O(n^2) flops and memory (docs/dynamics.md §6).
 
     Args:
       q, qd, qdd, lam: (n,); f_ext: optional (n, 6) link wrenches.

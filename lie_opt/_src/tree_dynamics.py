@@ -17,12 +17,6 @@ from .status import Status
 
 __all__ = ["TreeDynamics"]
 
-# The cost Hessian's per-sample passes share one forward pass up to this many links. Measured
-# (benchmarks/results/shared_pass_cpu/): 64 cost Hessians 25-45 % faster for the two-link arm and
-# 14-30 % for a 7-joint chain, the solve program 12-30 % faster to compile; at 28 links as fast
-# or up to 20 % slower to run than the world-frame first derivatives beside the contracted pass.
-SHARED_PASS_MAX_LINKS = 16
-
 
 @pytree_dataclass
 class TreeDynamics(Dynamics):
@@ -77,12 +71,11 @@ class TreeDynamics(Dynamics):
         return autodiff.contracted_hessian(self, q, qd, qdd, lam)
 
     def torques_jacobian_and_hessian(self, q, qd, qdd, torque_weights, derivatives: str = "analytic"):
-        """Analytic, up to ``SHARED_PASS_MAX_LINKS`` links: the torques' Jacobian from the
-        backward pass of the same body-frame jets that the contracted Hessian differentiates
-        again (one forward pass for both); beyond, the world-frame first derivatives, whose
-        O(n^2) terms are cheaper there than the body-frame backward pass of 6 x 3n carries."""
+        """Analytic: the torques, their Jacobian and the contracted Hessian from one set of
+        world-frame terms (the poses' walk, link twists, inertias and subtree sums formed
+        once)."""
         check_derivatives(derivatives)
-        if derivatives == "analytic" and self.model.n <= SHARED_PASS_MAX_LINKS:
+        if derivatives == "analytic":
             return _torques_jacobian_contracted(self.model, q, qd, qdd, torque_weights, self.f_ext)
         return super().torques_jacobian_and_hessian(q, qd, qdd, torque_weights, derivatives)
 
