@@ -314,10 +314,15 @@ MUTATIONS: dict[str, Mutation] = {
         "return model.home + s[:, None, None] * MS + c[:, None, None] * (MS @ S)",
         "return model.home - s[:, None, None] * MS + c[:, None, None] * (MS @ S)",
         (T + "test_dynamics.py::test_joint_transforms_and_adjoints_are_the_exponentials",)),
-    "qdd_columns_from_q": Mutation(  # Vdot's qdd columns taken from V's q columns, not qd's
+    "tensor_slices_reversed": Mutation(  # slice i of d2tau/dx2 from the weights e_{n-1-i}
         S + "derivatives.py",
-        "df = G @ jnp.concatenate([dA, dV[:, n:]], 1)",
-        "df = G @ jnp.concatenate([dA, dV[:, :n]], 1)",
+        "unit = jnp.eye(model.n, dtype=q.dtype)",
+        "unit = jnp.eye(model.n, dtype=q.dtype)[::-1]",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "qd_acceleration_column_once": Mutation(  # d Vdot/d qd_k with Sdot_k once, not twice
+        S + "derivatives.py",
+        "return [(w.a, w.Sdot), (2 * w.Sdot, w.S), (w.S, None)]",
+        "return [(w.a, w.Sdot), (w.Sdot, w.S), (w.S, None)]",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     "subtree_sums_of_a_chain": Mutation(  # each link adds into the previous one, not its parent
         S + "derivatives.py",

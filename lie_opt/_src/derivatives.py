@@ -10,33 +10,28 @@ Shapes and axis order:
   * second derivatives: ``d2tau_dx2[i, a, b] = d^2 tau_i / d x_a d x_b``, (n, 3n, 3n);
   * contracted Hessian: ``H[a, b] = sum_i lam_i d^2 tau_i / d x_a d x_b``, (3n, 3n).
 
-First derivatives (:func:`first_order`) and the contracted Hessian are taken in world
-coordinates, where every quantity of joint k's subtree moves rigidly with q_k: per-link 6 x 6
-terms, subtree sums and (n x n) contractions, no per-link derivative carries (docs/dynamics.md
-§4, §6). The full second-order tensor extends the body-frame recursion of eqs. [53]-[56]:
-primed per-link quantities are carried as matrices with one column per parameter, V' (6, 2n)
-(twists do not depend on qdd), Vdot' and F' (6, 3n). Each walk carries ONE 6 x W matrix per
-link (values and derivatives side by side), so a link costs one product with its 6 x 6 adjoint.
-Each joint's own parameters enter as single columns (or rows): a select on the column index,
-fused by XLA into one elementwise pass, or an in-place ``dynamic_update_slice`` (``_add``),
-never a matrix product with one-hot vectors. The adjoints X_i are computed once
-(``_kinematics``). Every pass has an autodiff twin in :mod:`lie_opt.autodiff`; the tests
-compare the two.
+All passes work in world coordinates, where every quantity of joint k's subtree moves rigidly
+with q_k: one walk for the link poses, per-link 6 x 6 terms, subtree sums and (n x 3n) outer
+products masked by the ancestor relation, no per-link carries of derivative columns
+(docs/dynamics.md §4-§6). The second derivatives are those of the paper's body-frame recursion
+[57]-[60], each body-frame jet replaced by its world form; the full tensor is the contracted
+Hessian on each unit weight vector. Every pass has an autodiff twin in :mod:`lie_opt.autodiff`;
+the tests compare the two.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array, lax
+from jax import Array
 from jax.typing import ArrayLike
 
 from . import autodiff, lie
-from .tree import backward_walk, forward_walk
 from .checks import check_f_ext, check_state
-from .dynamics import ancestor_mask, joint_adjoints, joint_space_terms, space_frames
+from .dynamics import ancestor_mask, joint_space_terms, space_frames
 from .interface import check_derivatives
 from .model import Model
 
@@ -48,16 +43,6 @@ __all__ = [
 ]
 
 # ----------------------------------------------------------------------------- small helpers
-def _get(M: Array, j, axis: int) -> Array:
-    """Slice j of M along ``axis`` (j a Python/NumPy int in unrolled walks, traced under scan)."""
-    return lax.dynamic_index_in_dim(M, j, axis, keepdims=False)
-
-
-def _add(M: Array, j, v: Array, axis: int = 1) -> Array:
-    """M with v added to slice j along ``axis``: an in-place one-column (or one-row) update."""
-    return lax.dynamic_update_index_in_dim(M, _get(M, j, axis) + v, j, axis)
-
-
 def _pad_cols(M: Array, width: int) -> Array:
     """Zero-pad the last axis of M to ``width`` columns (2n-wide twist derivatives -> 3n)."""
     return jnp.pad(M, [(0, 0)] * (M.ndim - 1) + [(0, width - M.shape[-1])])
@@ -70,31 +55,6 @@ def _bar(w: Array) -> Array:
     return jnp.concatenate(
         [jnp.concatenate([m, f], -1), jnp.concatenate([f, jnp.zeros_like(f)], -1)], -2
     )
-
-
-def _ad_dual_pairs(x: Array, w: Array) -> Array:
-    """ad*_{x_a} w_b for every link and column pair: x (n, 6, Da), w (n, 6, Db) -> (n, 6, Da, Db).
-
-    ad*_x w = (m x xw + f x xv, f x xw) for x = (xw, xv), w = (m, f); written with cross products
-    so the cost is O(Da Db) per link, not 6 x 6 x 6 x Da x Db.
-    """
-    xw, xv = x[:, :3, :, None], x[:, 3:, :, None]
-    m, f = w[:, :3, None, :], w[:, 3:, None, :]
-    return jnp.concatenate(
-        [lie.cross(m, xw, axis=1) + lie.cross(f, xv, axis=1), lie.cross(f, xw, axis=1)], 1
-    )
-
-
-def _local_terms(M: Array, j, r: Array, d: Array | None = None) -> Array:
-    """M (6, D, D) plus a joint's local second-order terms: r (6, D) added to row j and to
-    column j (the q_j^a and q_j^b terms of eqs. [57]-[59]) and d (6,) to entry (j, j), in one
-    fused elementwise pass."""
-    e = (np if isinstance(j, (int, np.integer)) else jnp).arange(M.shape[-1]) == j
-    out = M + jnp.where(e[None, :, None], r[:, None, :], 0.0)
-    out = out + jnp.where(e[None, None, :], r[:, :, None], 0.0)
-    if d is not None:
-        out = out + jnp.where((e[:, None] & e[None, :])[None], d[:, None, None], 0.0)
-    return out
 
 
 def _mv(M: Array, v: Array) -> Array:
@@ -137,118 +97,6 @@ def _subtree_sums(model: Model, *xs: Array) -> Array | tuple[Array, ...]:
 
 
 # ----------------------------------------------------------------------------- first order
-def _kinematics(model: Model, q: Array) -> tuple[Array, Array]:
-    """X_i = Ad_{T_i^-1} (the closed-form exponential, computed once) and ad_{S_i}, both
-    (n, 6, 6)."""
-    return joint_adjoints(model, q), lie.ad(model.screws)
-
-
-def _own_column_mask(n: int, width: int) -> np.ndarray:
-    """(n, width) ones, with zeros where column k is one of link j's own parameters (q_j, qd_j,
-    qdd_j): X_j (.)_p' is zero there, the parent not depending on joint j."""
-    mask = np.ones((n, 3 * n))
-    j = np.arange(n)
-    mask[j, j] = mask[j, n + j] = mask[j, 2 * n + j] = 0.0
-    return mask[:, :width]
-
-
-class _Jet(NamedTuple):
-    """Per-link values and first derivatives from :func:`_forward_pass` (leading axis n)."""
-
-    V: Array  # (n, 6)        V_i
-    A: Array  # (n, 6)        Vdot_i (gravity included as a base acceleration)
-    dV: Array  # (n, 6, 2n)   V_i' (q, qd columns)
-    dA: Array  # (n, 6, 3n)   Vdot_i'
-    f: Array  # (n, 6)        f_i = G_i Vdot_i - ad*_{V_i} G_i V_i - F_ext,i, link i's own wrench
-    df: Array  # (n, 6, 3n)   f_i' = G_i Vdot_i' - ad*_{V_i'} G_i V_i - ad*_{V_i} G_i V_i'
-
-
-def _forward_pass(
-    model: Model,
-    X: Array,
-    adS: Array,
-    qd: Array,
-    qdd: Array,
-    f_ext: Array | None,
-) -> _Jet:
-    """Forward recursion of V, Vdot and their derivatives (eqs. [53]-[54], docs/dynamics.md §5):
-
-      V_i'    = X_i V_p' + ad_{V_i} S_i q_i' + S_i qd_i'
-      Vdot_i' = X_i Vdot_p' - ad_{S_i}(X_i Vdot_p) q_i' + ad_{V_i'} S_i qd_i
-                + ad_{V_i} S_i qd_i' + S_i qdd_i'
-
-    with each link's own wrench f_i and f_i' = G_i Vdot_i' - C_i V_i' (C = bar(G V) + ad*_V G,
-    from ad*_{V'} G V = bar(G V) V') formed in the same step. Vdot is linear in qdd with the
-    coefficients of V in qd (the body Jacobian), so Vdot's qdd columns are V's qd columns and
-    the carry is one (6, 4n + 2) matrix per link, columns [V, Vdot, V' (2n), Vdot' (q, qd)];
-    XLA drops the stacked per-link outputs a caller does not use.
-    """
-    n = model.n
-    oV, oA = 2, 2 + 2 * n
-    width = oA + 2 * n
-    base = jnp.zeros((6, width), X.dtype).at[3:, 1].set(-model.gravity.astype(X.dtype))
-    c2 = np.arange(2 * n)
-
-    def step(parent, x):
-        Zp = parent[0]
-        X_i, adSX_i, S, adS_i, G, fe, qd_i, qdd_i, i = x
-        # X_i (.)_p for every column at once. The parent does not depend on joint i, so the
-        # columns of q_i, qd_i, qdd_i are zero here; joint i's own terms go in below by selects
-        # on the column index (elementwise, fused).
-        Z = X_i @ Zp
-        adS_XdV = adSX_i @ Zp[:, oV:oA]  # ad_S X V_p'
-        V = Z[:, 0] + S * qd_i
-        adVS = -adS_i @ V  # ad_V S
-        XA = Z[:, 1]
-        A = XA + adVS * qd_i + S * qdd_i
-        own_q, own_qd = c2 == i, c2 == n + i
-        dV = jnp.where(own_q, adVS[:, None], jnp.where(own_qd, S[:, None], Z[:, oV:oA]))
-        adS_dV = jnp.where(own_q, (adS_i @ adVS)[:, None], adS_XdV)  # ad_S S = 0
-        dA = Z[:, oA:] - qd_i * adS_dV + jnp.where(c2 == i, (-adS_i @ XA)[:, None], 0.0)
-        dA = jnp.where(own_qd, dA + adVS[:, None], dA)
-        GV = G @ V
-        f = G @ A - lie.ad_dual_apply(V, GV) - fe
-        df = G @ jnp.concatenate([dA, dV[:, n:]], 1)
-        df = df - _pad_cols((_bar(GV) + lie.ad_dual_product(V, G)) @ dV, 3 * n)
-        Z = jnp.concatenate([V[:, None], A[:, None], dV, dA], 1)
-        return Z, jnp.concatenate([f[:, None], df], 1)
-
-    fe = jnp.zeros((n, 6), X.dtype) if f_ext is None else f_ext
-    xs = (X, adS @ X, model.screws, adS, model.inertias, fe, qd, qdd, np.arange(n))
-    base = (base, jnp.zeros((6, 1 + 3 * n), X.dtype))
-    Z, fdf = forward_walk(model, step, base, xs)
-    dA = jnp.concatenate([Z[:, :, oA:], Z[:, :, oV + n : oA]], 2)
-    return _Jet(V=Z[:, :, 0], A=Z[:, :, 1], dV=Z[:, :, oV:oA], dA=dA, f=fdf[:, :, 0],
-                df=fdf[:, :, 1:])
-
-
-def _backward_pass(model: Model, X: Array, adS: Array, jet: _Jet):
-    """F_i = sum_c Ad*_{T_c^-1} F_c + f_i and (eqs. [55]-[56])
-    F_i' = sum_c Ad*_{T_c^-1} (F_c' - ad*_{S_c} F_c q_c') + f_i'; one (6, 1 + 3n) carry per link.
-    Returns F (n, 6) and F' (n, 6, 3n); tau_i' = S_i^T F_i' (eq. [56])."""
-    n = model.n
-
-    def step(acc, x):
-        X_i, adS_i, f_i, df_i, i = x
-        Y = acc + jnp.concatenate([f_i[:, None], df_i], 1)
-        up = _add(Y, 1 + i, -adS_i.T @ Y[:, 0])  # d/dq_i Ad*_{T_i^-1} = -Ad*_{T_i^-1} ad*_{S_i}
-        return Y, X_i.T @ up
-
-    zero = jnp.zeros((6, 1 + 3 * n), X.dtype)
-    xs = (X, adS, jet.f, jet.df, np.arange(n))
-    Y = backward_walk(model, step, zero, xs)
-    return Y[:, :, 0], Y[:, :, 1:]
-
-
-def _body_jets(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None):
-    """The body-frame first-order jets (X, ad_S, V/Vdot/f and their derivatives, F, F') that the
-    second-order recursion of docs/dynamics.md §5 starts from."""
-    X, adS = _kinematics(model, q)
-    jet = _forward_pass(model, X, adS, qd, qdd, f_ext)
-    F, dF = _backward_pass(model, X, adS, jet)
-    return X, adS, jet, F, dF
-
-
 class _World(NamedTuple):
     """World-frame terms of one state (docs/dynamics.md §4), leading axis n (links / joints)."""
 
@@ -376,83 +224,6 @@ def inverse_dynamics_derivatives(
     return J[:, :n], J[:, n : 2 * n], J[:, 2 * n :]
 
 
-# ----------------------------------------------------------------------------- second order
-def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None) -> Array:
-    n = model.n
-    X, adS, jet, F, dF = _body_jets(model, q, qd, qdd, f_ext)
-    G, S = model.inertias, model.screws
-    adSt = jnp.swapaxes(adS, -1, -2)
-    # Joint j's local first-order inputs, all known from the first-order passes:
-    # X_j V_p' and X_j Vdot_p' are V_j', Vdot_j' without joint j's own terms.
-    XV = jet.V - S * qd[:, None]
-    adSV = adS @ jet.dV
-    XdV = jet.dV * _own_column_mask(n, 2 * n)[:, None]
-    XdA = jet.dA + qd[:, None, None] * _pad_cols(adSV, 3 * n)
-    XdA = XdA * _own_column_mask(n, 3 * n)[:, None]
-    XA = jet.A + qd[:, None] * _mv(adS, jet.V) - S * qdd[:, None]
-    loc_v = (adS @ XdV, _mv(adS, _mv(adS, XV)))
-    loc_a = (adS @ XdA, _mv(adS, _mv(adS, XA)), _pad_cols(-adSV, 3 * n))  # last: ad_{V^a} S
-
-    def fwd(p, x):
-        # [57]: V^ab = X V_p^ab - ad_S(X V_p^a) q^b - ad_S(X V_p^b) q^a + ad_S ad_S(X V_p) q^a q^b
-        # [58]: the same local terms for Vdot, plus ad_{V^ab} S qd + ad_{V^a} S qd^b + (a <-> b).
-        X_i, adS_i, qd_i, (Yv, sv), (Ya, sa, Wa), i = x
-        Vab = _local_terms(jnp.einsum("kl,lab->kab", X_i, p[0]), i, -Yv, sv)
-        Aab = _local_terms(jnp.einsum("kl,lab->kab", X_i, p[1]), i, -Ya, sa)
-        adS_Vab = jnp.einsum("kl,lab->kab", adS_i, Vab)
-        Aab = Aab - jnp.pad(qd_i * adS_Vab, [(0, 0), (0, n), (0, n)])
-        return Vab, _local_terms(Aab, n + i, Wa)
-
-    dtype = X.dtype
-    base = (jnp.zeros((6, 2 * n, 2 * n), dtype), jnp.zeros((6, 3 * n, 3 * n), dtype))
-    Vab, Aab = forward_walk(model, fwd, base, (X, adS, qd, loc_v, loc_a, np.arange(n)))
-
-    # [59]: f^ab = G Vdot^ab - ad*_{V^ab} G V - ad*_V G V^ab - ad*_{V^a} G V^b - ad*_{V^b} G V^a
-    GV = _mv(G, jet.V)
-    C = _bar(GV) + jnp.swapaxes(lie.ad(jet.V), -1, -2) @ G
-    mixed = _ad_dual_pairs(jet.dV, G @ jet.dV)
-    vab_terms = jnp.einsum("nkl,nlab->nkab", C, Vab) + mixed + jnp.swapaxes(mixed, -1, -2)
-    fab = jnp.einsum("nkl,nlab->nkab", G, Aab)
-    fab = fab - jnp.pad(vab_terms, [(0, 0), (0, 0), (0, n), (0, n)])
-    loc_f = (adSt @ dF, _mv(adSt, _mv(adSt, F)))
-
-    def bwd(acc, x):
-        # [59]: F^ab = sum_c Ad*_{T_c^-1}(F_c^ab - ad*_S F_c^a q_c^b - ad*_S F_c^b q_c^a
-        #                                  + ad*_S ad*_S F_c q_c^a q_c^b) + f^ab
-        X_i, fab_i, (Yf, sf), i = x
-        Fab = acc + fab_i
-        return Fab, jnp.einsum("lk,lab->kab", X_i, _local_terms(Fab, i, -Yf, sf))
-
-    zero = jnp.zeros((6, 3 * n, 3 * n), dtype)
-    Fab = backward_walk(model, bwd, zero, (X, fab, loc_f, np.arange(n)))
-    return jnp.einsum("nk,nkab->nab", S, Fab)  # [60]: tau_i^ab = S_i^T F_i^ab
-
-
-def inverse_dynamics_second_derivatives(
-    model: Model,
-    q: ArrayLike,
-    qd: ArrayLike,
-    qdd: ArrayLike,
-    f_ext: ArrayLike | None = None,
-    method: str = "analytic",
-) -> Array:
-    """The full second-derivative tensor d2tau_dx2 (n, 3n, 3n), [i, a, b] =
-    d^2 tau_i / dx_a dx_b with x = concat(q, qd, qdd) (eqs. [57]-[60], docs/dynamics.md §5).
-
-    ``method="analytic"``: the first-order passes, then the recursion of docs/dynamics.md §5 with
-    6 x 2n x 2n (twist) and 6 x 3n x 3n (acceleration, wrench) carries per link, O(n^3) flops and
-    memory; ``"autodiff"``: :func:`lie_opt.autodiff.inverse_dynamics_second_derivatives_autodiff`,
-    i.e. ``jax.jacfwd(jax.jacfwd(tau))(x)``, which it equals. The joint-space terms are linear
-    and contribute nothing. Symmetric in (a, b); the (qdd, qdd) and (qd, qdd) blocks are zero.
-    For lam^T d2tau use :func:`inverse_dynamics_contracted_hessian`, which is much cheaper.
-    """
-    check_derivatives(method, "method")
-    if method == "autodiff":
-        return autodiff.inverse_dynamics_second_derivatives_autodiff(model, q, qd, qdd, f_ext)
-    q, qd, qdd = check_state(model, q=q, qd=qd, qdd=qdd)
-    return _second_order(model, q, qd, qdd, check_f_ext(model, f_ext))
-
-
 # ----------------------------------------------------------------------------- contracted
 def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array) -> Array:
     """lam . d2tau/dx2 (3n, 3n) from the world terms: the body-frame contraction of
@@ -555,3 +326,36 @@ def inverse_dynamics_contracted_hessian(
         return autodiff.inverse_dynamics_contracted_hessian_autodiff(model, q, qd, qdd, lam, f_ext)
     q, qd, qdd, lam = check_state(model, q=q, qd=qd, qdd=qdd, lam=lam)
     return _contracted(model, q, qd, qdd, lam, check_f_ext(model, f_ext))
+
+
+# ----------------------------------------------------------------------------- second order
+def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None) -> Array:
+    """d2tau/dx2 (n, 3n, 3n): the contracted Hessian on each unit weight vector e_i (it is
+    linear in lam), the world terms formed once (docs/dynamics.md §5)."""
+    w = _world_terms(model, q, qd, qdd, f_ext)
+    unit = jnp.eye(model.n, dtype=q.dtype)
+    return jax.vmap(lambda e: _contracted_terms(model, w, qd, qdd, e))(unit)
+
+
+def inverse_dynamics_second_derivatives(
+    model: Model,
+    q: ArrayLike,
+    qd: ArrayLike,
+    qdd: ArrayLike,
+    f_ext: ArrayLike | None = None,
+    method: str = "analytic",
+) -> Array:
+    """The full second-derivative tensor d2tau_dx2 (n, 3n, 3n), [i, a, b] =
+    d^2 tau_i / dx_a dx_b with x = concat(q, qd, qdd) (eqs. [57]-[60], docs/dynamics.md §5).
+
+    ``method="analytic"``: the contracted Hessian's terms (docs/dynamics.md §6) on each unit weight
+    vector, the world terms shared, O(n^3) flops and memory; ``"autodiff"``: :func:`lie_opt.autodiff.inverse_dynamics_second_derivatives_autodiff`,
+    i.e. ``jax.jacfwd(jax.jacfwd(tau))(x)``, which it equals. The joint-space terms are linear
+    and contribute nothing. Symmetric in (a, b); the (qdd, qdd) and (qd, qdd) blocks are zero.
+    For lam^T d2tau use :func:`inverse_dynamics_contracted_hessian`, which is much cheaper.
+    """
+    check_derivatives(method, "method")
+    if method == "autodiff":
+        return autodiff.inverse_dynamics_second_derivatives_autodiff(model, q, qd, qdd, f_ext)
+    q, qd, qdd = check_state(model, q=q, qd=qd, qdd=qdd)
+    return _second_order(model, q, qd, qdd, check_f_ext(model, f_ext))
