@@ -96,7 +96,7 @@ def _subtree_sums(model: Model, *xs: Array) -> Array | tuple[Array, ...]:
     return parts if len(xs) > 1 else parts[0]
 
 
-# ----------------------------------------------------------------------------- first order
+# ----------------------------------------------------------------------------- world terms, first order
 class _World(NamedTuple):
     """World-frame terms of one state (docs/dynamics.md §4), leading axis n (links / joints)."""
 
