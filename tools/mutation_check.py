@@ -352,7 +352,7 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_dynamics.py::test_energy_balance_along_a_spline_motion",)),
     "contracted_hessian_dropped_term": Mutation(  # the V'^T K V' term of lam . d2tau
         S + "derivatives.py",
-        "M = M + jnp.pad(0.5 * VKV, [(0, n), (0, n)])",
+        "M = M + jnp.pad(VKVh, [(0, n), (0, n)])",
         "M = M",
         (T + "test_derivatives.py",)),
     "closed_kinematic_curvature_dropped": Mutation(  # closed chains' curvature term K

@@ -76,24 +76,18 @@ def _outer_sum(A: Array, B: Array) -> Array:
 SUBTREE_ADDITIONS_MAX_LINKS = 16
 
 
-def _subtree_sums(model: Model, *xs: Array) -> Array | tuple[Array, ...]:
-    """sum of each x over each link's subtree (the link and its descendants), (n, ...) ->
-    (n, ...): ``einsum("ij,i...->j...", ancestor_mask(model), x)``, up to
-    SUBTREE_ADDITIONS_MAX_LINKS links as n - 1 additions from the leaves up (links are in
-    topological order). Several arrays are summed side by side, as one (n, k) array."""
-    flat = jnp.concatenate([x.reshape(model.n, -1) for x in xs], 1)
+def _subtree_sums(model: Model, x: Array) -> Array:
+    """sum of x over each link's subtree (the link and its descendants), (n, ...) -> (n, ...):
+    ``einsum("ij,i...->j...", ancestor_mask(model), x)``, up to SUBTREE_ADDITIONS_MAX_LINKS links
+    as n - 1 additions from the leaves up (links are in topological order)."""
     if model.n > SUBTREE_ADDITIONS_MAX_LINKS:
-        out = ancestor_mask(model).T @ flat
-    else:
-        acc = [flat[i] for i in range(model.n)]
-        for i in reversed(range(1, model.n)):
-            p = model.parents[i]
-            if p >= 0:
-                acc[p] = acc[p] + acc[i]
-        out = jnp.stack(acc)
-    sizes = np.cumsum([x[0].size for x in xs])[:-1]
-    parts = tuple(y.reshape(x.shape) for x, y in zip(xs, jnp.split(out, sizes, 1)))
-    return parts if len(xs) > 1 else parts[0]
+        return jnp.einsum("ij,i...->j...", ancestor_mask(model), x)
+    acc = [x[i] for i in range(model.n)]
+    for i in reversed(range(1, model.n)):
+        p = model.parents[i]
+        if p >= 0:
+            acc[p] = acc[p] + acc[i]
+    return jnp.stack(acc)
 
 
 # ----------------------------------------------------------------------------- world terms, first order
@@ -132,7 +126,7 @@ def _world_terms(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | N
     if f_ext is not None:
         f = f - lie.Ad_dual_inv_apply(T, f_ext)
     B = Y + jnp.swapaxes(Y, -1, -2) + _bar(GV)
-    Fs, Gs, Bs = _subtree_sums(model, f, G, B)
+    Fs, Gs, Bs = (_subtree_sums(model, x) for x in (f, G, B))
     a = lie.bracket(Vp, Sdot) - lie.bracket(S, A - own)
     return _World(S=S, V=V, Sdot=Sdot, a=a, A=A, G=G, GV=GV, f=f, Fs=Fs, Gs=Gs, Bs=Bs)
 
@@ -243,14 +237,16 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     # Bilinear part P = sum_j Lam_j'^T f_j' (q rows): f_j' = G_j u_c - B_j w_c summed over the
     # links below both j's and c's joints.
     P = _pair_block(model, w, L, cols, _own_blocks(w, cols))
-    # V'^T K V' with K = ad*_Lam G + G ad_Lam (symmetric): v_a . Ks_l v_b, l the deeper joint.
+    # V'^T K V' with K = ad*_Lam G + G ad_Lam (symmetric): w_a . Ks_m w_b, m the deeper joint,
+    # formed as VKVh + VKVh^T from the entries whose column joint is up the tree from the row's
+    # (halved where the two are the same joint).
     K = lie.ad_dual_product(Lam, G)
     alpha = _mv(G, Lam)
-    Ks, abar = _subtree_sums(model, K + jnp.swapaxes(K, -1, -2), alpha)
+    Ks = _subtree_sums(model, K + jnp.swapaxes(K, -1, -2))
+    abar = _subtree_sums(model, alpha)
     W2 = W[: 2 * n]  # the q and qd columns
     KW = jnp.concatenate([_mv(Ks, w.Sdot), _mv(Ks, S)])
-    VKV = (np.tile(anc, (2, 2)) * _outer_sum(KW, W2)
-           + np.tile(anc.T - np.eye(n), (2, 2)) * _outer_sum(W2, KW))
+    VKVh = np.tile(anc - 0.5 * np.eye(n), (2, 2)) * _outer_sum(KW, W2)
 
     # Linear part: weights alpha . Vdot^ab + beta . V^ab + gamma . Lam^ab, swept to the root as
     # subtree sums (the world form of the adjoint sweep); the ad_{V^ab} S qd term of Vdot^ab
@@ -274,10 +270,10 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
         + jnp.einsum("jk,jk->j", ug, lie.bracket(S, Lam))
     )
 
-    # H = M + M^T with M = P + R + VKV / 2 + diag(s) / 2.
+    # H = M + M^T with M = P + R + VKVh + diag(s) / 2.
     top = P + Rq + jnp.pad(jnp.diag(0.5 * s), [(0, 0), (0, 2 * n)])
     M = jnp.concatenate([top, Rqd, jnp.zeros((n, 3 * n), top.dtype)])
-    M = M + jnp.pad(0.5 * VKV, [(0, n), (0, n)])
+    M = M + jnp.pad(VKVh, [(0, n), (0, n)])
     return M + M.T
 
 
