@@ -21,7 +21,7 @@ the tests compare the two.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -44,7 +44,7 @@ __all__ = [
 
 # ----------------------------------------------------------------------------- small helpers
 def _pad_cols(M: Array, width: int) -> Array:
-    """Zero-pad the last axis of M to ``width`` columns (2n-wide twist derivatives -> 3n)."""
+    """Zero-pad the last axis of M to ``width`` columns (e.g. q, qd columns -> q, qd, qdd)."""
     return jnp.pad(M, [(0, 0)] * (M.ndim - 1) + [(0, width - M.shape[-1])])
 
 
@@ -90,7 +90,7 @@ def _subtree_sums(model: Model, x: Array) -> Array:
     return jnp.stack(acc)
 
 
-# ----------------------------------------------------------------------------- world terms, first order
+# ------------------------------------------------------------------ world terms, first order
 class _World(NamedTuple):
     """World-frame terms of one state (docs/dynamics.md §4), leading axis n (links / joints)."""
 
@@ -138,12 +138,14 @@ def _columns(w: _World) -> list[tuple[Array, Array | None]]:
     return [(w.a, w.Sdot), (2 * w.Sdot, w.S), (w.S, None)]
 
 
-def _own_blocks(w: _World, cols) -> list[Array]:
+def _own_blocks(w: _World, cols: list[tuple[Array, Array | None]]) -> list[Array]:
     """d_k = Gs_k u_k - Bs_k w_k for each column kind of :func:`_columns`, (n, 6) each."""
     return [_mv(w.Gs, u) - (0.0 if v is None else _mv(w.Bs, v)) for u, v in cols]
 
 
-def _pair_block(model: Model, w: _World, R: Array, cols, D: list[Array]) -> Array:
+def _pair_block(
+    model: Model, w: _World, R: Array, cols: list[tuple[Array, Array | None]], D: list[Array]
+) -> Array:
     """[j, c] = R_j . (Gs_j u_c - Bs_j w_c) where c's joint k is up the tree from j (j
     included), R_j . d_c where k is a strict descendant of j, zero elsewhere: R (n, 6), cols and
     D per column kind (q, qd, qdd) -> (n, 3n) (docs/dynamics.md §4)."""
@@ -156,7 +158,9 @@ def _pair_block(model: Model, w: _World, R: Array, cols, D: list[Array]) -> Arra
         for (u, v), d in zip(cols, D)], 1)
 
 
-def _first_order_terms(model: Model, w: _World, q: Array, qd: Array, qdd: Array):
+def _first_order_terms(
+    model: Model, w: _World, q: Array, qd: Array, qdd: Array
+) -> tuple[Array, Array]:
     """tau (n,) and dtau/dx (n, 3n) from the world terms (docs/dynamics.md §4; the derivatives
     of eqs. [21]-[25]), joint-space terms included."""
     n, dt = model.n, q.dtype
@@ -222,17 +226,18 @@ def inverse_dynamics_derivatives(
 def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array) -> Array:
     """lam . d2tau/dx2 (3n, 3n) from the world terms: the body-frame contraction of
     docs/dynamics.md §6 with every jet in its world form, so that each is a per-column vector
-    masked by the ancestor relation and every sum over links a subtree sum or an outer product
-    (docs/dynamics.md §6)."""
+    masked by the ancestor relation and every sum over links a subtree sum or an outer product.
+    lam (n,); returns (3n, 3n)."""
     n = model.n
     anc = ancestor_mask(model)
     S, V, G = w.S, w.V, w.G
     cols = _columns(w)  # d Vdot_i/dx_c = u_c + ad_{w_c} V_i, d V_i/dx_c = w_c (c's joint <= i)
-    zero = jnp.zeros_like(S)
-    U = jnp.concatenate([u for u, _ in cols])
-    W = jnp.concatenate([zero if v is None else v for _, v in cols])
-    Lam = anc @ (S * lam[:, None])  # Lam_i = sum_{j <= i} lam_j S_j, the multipliers' twist
-    L = lie.bracket(Lam - S * lam[:, None], S)  # d Lam_i/dq_k = ad_{Lam_p(k)} S_k (k <= i)
+    U = jnp.concatenate([u for u, _ in cols])  # (3n, 6), columns q, qd, qdd
+    W2 = jnp.concatenate([w.Sdot, S])  # (2n, 6), columns q, qd (w_c = 0 for qdd)
+    Lam = anc @ (S * lam[:, None])  # (n, 6) Lam_i = sum_{j <= i} lam_j S_j, the multipliers' twist
+    # (n, 6) world form of d Lam_i/dq_k (its derivative less the frame's turn ad_{S_k} Lam_i):
+    # ad_{Lam_p(k)} S_k for k <= i
+    L = lie.bracket(Lam - S * lam[:, None], S)
 
     # Bilinear part P = sum_j Lam_j'^T f_j' (q rows): f_j' = G_j u_c - B_j w_c summed over the
     # links below both j's and c's joints.
@@ -244,8 +249,7 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     alpha = _mv(G, Lam)
     Ks = _subtree_sums(model, K + jnp.swapaxes(K, -1, -2))
     abar = _subtree_sums(model, alpha)
-    W2 = W[: 2 * n]  # the q and qd columns
-    KW = jnp.concatenate([_mv(Ks, w.Sdot), _mv(Ks, S)])
+    KW = jnp.concatenate([_mv(Ks, w.Sdot), _mv(Ks, S)])  # (2n, 6) Ks_k w_c
     VKVh = np.tile(anc - 0.5 * np.eye(n), (2, 2)) * _outer_sum(KW, W2)
 
     # Linear part: weights alpha . Vdot^ab + beta . V^ab + gamma . Lam^ab, swept to the root as
@@ -260,10 +264,11 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     # ad_{w_c} V_j) + (ub + qd ad*_S ua) . w_c + ug . l_c), a row in qd_j over the q and qd
     # columns of j and its ancestors (ua . w_c), and the (q_j, q_j) entries s_j.
     strict = np.tile(anc - np.eye(n), (1, 3))
-    Rw = ub + qd[:, None] * lie.ad_dual_apply(S, ua) - lie.ad_dual_apply(V, ua)
-    Rq = -strict * (_outer_sum(ua, U) + _outer_sum(Rw, W) + _pad_cols(_outer_sum(ug, L), 3 * n))
+    Rw = ub + qd[:, None] * lie.ad_dual_apply(S, ua) - lie.ad_dual_apply(V, ua)  # (n, 6) on w_c
+    qqd = _outer_sum(Rw, W2) + _pad_cols(_outer_sum(ug, L), 2 * n)  # (n, 2n): no qdd columns
+    Rq = -strict * (_outer_sum(ua, U) + _pad_cols(qqd, 3 * n))
     Rqd = -_pad_cols(np.tile(anc, (1, 2)) * _outer_sum(ua, W2), 3 * n)
-    XA = w.A + qd[:, None] * lie.bracket(S, V) - S * qdd[:, None]
+    XA = w.A + qd[:, None] * lie.bracket(S, V) - S * qdd[:, None]  # (n, 6) (X Vdot_p)_j
     s = (
         jnp.einsum("jk,jk->j", ua, lie.bracket(S, XA))
         + jnp.einsum("jk,jk->j", ub, lie.bracket(S, V))
@@ -280,11 +285,14 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
 def _contracted(
     model: Model, q: Array, qd: Array, qdd: Array, lam: Array, f_ext: Array | None
 ) -> Array:
+    """lam . d2tau/dx2 (3n, 3n) of one state (docs/dynamics.md §6)."""
     return _contracted_terms(model, _world_terms(model, q, qd, qdd, f_ext), qd, qdd, lam)
 
 
-def _torques_jacobian_contracted(model: Model, q: Array, qd: Array, qdd: Array, weights,
-                                 f_ext: Array | None) -> tuple[Array, Array, Array]:
+def _torques_jacobian_contracted(
+    model: Model, q: Array, qd: Array, qdd: Array,
+    weights: Callable[[Array, Array], Array], f_ext: Array | None,
+) -> tuple[Array, Array, Array]:
     """tau (n,), dtau/dx (n, 3n) and lam . d2tau/dx2 (3n, 3n) with lam = weights(tau, dtau/dx),
     from one set of world terms (docs/dynamics.md §4, §6)."""
     w = _world_terms(model, q, qd, qdd, f_ext)
@@ -344,9 +352,10 @@ def inverse_dynamics_second_derivatives(
     """The full second-derivative tensor d2tau_dx2 (n, 3n, 3n), [i, a, b] =
     d^2 tau_i / dx_a dx_b with x = concat(q, qd, qdd) (eqs. [57]-[60], docs/dynamics.md §5).
 
-    ``method="analytic"``: the contracted Hessian's terms (docs/dynamics.md §6) on each unit weight
-    vector, the world terms shared, O(n^3) flops and memory; ``"autodiff"``: :func:`lie_opt.autodiff.inverse_dynamics_second_derivatives_autodiff`,
-    i.e. ``jax.jacfwd(jax.jacfwd(tau))(x)``, which it equals. The joint-space terms are linear
+    ``method="analytic"``: the contracted Hessian's terms (docs/dynamics.md §6) on each unit
+    weight vector, the world terms shared, O(n^3) flops and memory; ``"autodiff"``:
+    :func:`lie_opt.autodiff.inverse_dynamics_second_derivatives_autodiff`, i.e.
+    ``jax.jacfwd(jax.jacfwd(tau))(x)``, which it equals. The joint-space terms are linear
     and contribute nothing. Symmetric in (a, b); the (qdd, qdd) and (qd, qdd) blocks are zero.
     For lam^T d2tau use :func:`inverse_dynamics_contracted_hessian`, which is much cheaper.
     """
