@@ -1,10 +1,10 @@
 """States per second of the per-state passes (inverse dynamics, first derivatives, contracted
-Hessian) at a large batch, with XLA's own count of FLOPs and bytes per state, so that each rate
+Hessian, full second-derivative tensor) at a large batch, with XLA's own count of FLOPs and bytes per state, so that each rate
 can be set against the device's FLOP and memory-bandwidth limits.
 
     python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
            [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
-           [--walk auto|loop|scan] [--chunk K] [--passes id first contracted]
+           [--walk auto|loop|scan] [--chunk K] [--passes id first contracted full]
 
 Each pass is jit(vmap(pass)) over ``batch`` random states (|q|, |qd|, |qdd| <= 1); time is the
 median of repeated calls after compilation; FLOPs and bytes come from the compiled program's
@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks import common  # noqa: E402
 
-PASSES = ("id", "first", "contracted")
+PASSES = ("id", "first", "contracted", "full")
 
 
 def main(argv=None) -> int:
@@ -46,8 +46,9 @@ def main(argv=None) -> int:
                     help="the models' tree_walk (default: each model's own, 'auto')")
     ap.add_argument("--chunk", type=int, default=None,
                     help="also time each pass mapped over chunks of this many states")
-    ap.add_argument("--passes", nargs="+", choices=PASSES, default=list(PASSES),
-                    help="which passes to time (default: all)")
+    ap.add_argument("--passes", nargs="+", choices=PASSES, default=list(PASSES[:3]),
+                    help="which passes to time (default: all but the full tensor, whose memory is "
+                         "n (3n)^2 numbers per state)")
     args = ap.parse_args(argv)
     jax = common.setup_jax(args.device, args.dtype)
     import jax.numpy as jnp
@@ -65,6 +66,7 @@ def main(argv=None) -> int:
             "id": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics(model, q, qd, qdd),
             "first": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_derivatives(model, q, qd, qdd),
             "contracted": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_contracted_hessian(model, q, qd, qdd, lam),
+            "full": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_second_derivatives(model, q, qd, qdd),
         }
         X = [jnp.asarray(a) for a in np.random.default_rng(0).uniform(-1, 1, (4, args.batch, n))]
         for quantity in args.passes:
