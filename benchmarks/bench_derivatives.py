@@ -2,10 +2,13 @@
 
     python benchmarks/bench_derivatives.py [--quick] [--ns 2 7 14 28] [--batch B] [--repeats R]
         [--model random|planar] [--max-loop-autodiff N] [--max-autodiff-tensor N] [--no-pinocchio]
-        [--chunk K] [--robots panda ...] [--out benchmarks/results/derivatives_cpu.json]
+        [--chunk K] [--robots panda ...] [--compiler-options xla|lie_opt]
+        [--out benchmarks/results/derivatives_cpu.json]
 
 ``--chunk K``: the analytic passes also mapped over chunks of K states; ``--robots``: robots of
-``lie_opt.robots`` after the chains (rigid; Pinocchio's model from the same URDF).
+``lie_opt.robots`` after the chains (rigid; Pinocchio's model from the same URDF);
+``--compiler-options lie_opt``: lie_opt's passes compiled with ``lie_opt.compiler_options()``
+(the options of lie_opt's own solves) instead of XLA's defaults.
 
 Settings start from the full preset's derivatives block (--quick: the quick preset's); CPU,
 float64. The same as ``python -m benchmarks run --only derivatives --set derivatives.KEY=...``.
@@ -30,6 +33,8 @@ def main(argv=None) -> int:
                      ("max_loop_autodiff", int), ("max_autodiff_tensor", int), ("chunk", int)):
         ap.add_argument("--" + key.replace("_", "-"), dest=key, type=typ)
     ap.add_argument("--robots", nargs="+", help="robots of lie_opt.robots measured after the chains")
+    ap.add_argument("--compiler-options", dest="compiler_options", choices=("xla", "lie_opt"),
+                    help="lie_opt's passes compiled with XLA's defaults or lie_opt.compiler_options()")
     ap.add_argument("--no-pinocchio", dest="pinocchio", action="store_false", default=None)
     ap.add_argument("--out", type=Path, default=common.REPO / "benchmarks/results/derivatives_cpu.json")
     args = vars(ap.parse_args(argv))

@@ -166,12 +166,12 @@ class Context:
         return r
 
 
-def chunked(fn: Callable, K: int) -> Callable:
+def chunked(fn: Callable, K: int, compiler_options: dict | None = None) -> Callable:
     """``jax.jit`` of ``fn`` (one state) mapped over chunks of K states of its batched arguments
-    (``jax.lax.map(..., batch_size=K)``)."""
+    (``jax.lax.map(..., batch_size=K)``), compiled with ``compiler_options``."""
     import jax
 
-    return jax.jit(lambda *a: jax.lax.map(lambda x: fn(*x), a, batch_size=K))
+    return jax.jit(lambda *a: jax.lax.map(lambda x: fn(*x), a, batch_size=K), compiler_options=compiler_options)
 
 
 def states(n: int, count: int, seed: int) -> tuple[np.ndarray, ...]:

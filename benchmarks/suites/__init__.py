@@ -25,7 +25,7 @@ PRESETS = dict(
     # MJX only at n = 2; the 7-joint chain's batch solves to B = 64 on a CPU (17 s a call at 256).
     quick=dict(
         derivatives=dict(ns=[2, 7, 14], model="random", batch=256, repeats=3, second_budget=1e9,
-                         max_loop_autodiff=2, max_autodiff_tensor=7, pinocchio=True),
+                         max_loop_autodiff=2, max_autodiff_tensor=7, pinocchio=True, compiler_options="xla"),
         closed_derivatives=dict(cases=["closed_chain", "rower"], batch=256, repeats=5),
         peers=dict(ns=[2, 7, 14], mjx_ns=[2], batch=1024, loop_states=500, fd_states=200, repeats=5),
         hessian_vs_params=dict(models=["two_link", CHAIN], control_points=[8, 16, 40], repeats=5),
@@ -38,7 +38,8 @@ PRESETS = dict(
     # (throughput there is flat beyond B = 16; the 7-joint chain at 4096 would take ~5 min a call).
     full=dict(
         derivatives=dict(ns=[2, 4, 7, 14, 28, 64], model="random", batch=1024, repeats=7,
-                         second_budget=1e9, max_loop_autodiff=14, max_autodiff_tensor=28, pinocchio=True),
+                         second_budget=1e9, max_loop_autodiff=14, max_autodiff_tensor=28, pinocchio=True,
+                         compiler_options="xla"),
         closed_derivatives=dict(cases=["closed_chain", "rower"], batch=1024, repeats=7),
         peers=dict(ns=[2, 7, 14, 28], mjx_ns=[2, 7], batch=1024, loop_states=2000, fd_states=500, repeats=7),
         hessian_vs_params=dict(models=["two_link", CHAIN], control_points=list(range(8, 41, 4)), repeats=7),

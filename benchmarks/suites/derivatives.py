@@ -129,6 +129,9 @@ def _targets(cfg: dict, ctx) -> Iterator[tuple[str, lie_opt.Model, dict]]:
 
 
 def run(cfg: dict, ctx) -> dict:
+    # "xla": XLA's default options; "lie_opt": lie_opt.compiler_options(), those lie_opt's own
+    # solves compile with (None, i.e. XLA's defaults, off the CPU).
+    opts = lie_opt.compiler_options() if cfg.get("compiler_options", "xla") == "lie_opt" else None
     floor = time_fn(jax.jit(lambda x: x + 1.0), jnp.ones(3), repeats=cfg["repeats"])
     ctx.record("dispatch_floor", floor, impl="jax", method="-", quantity="dispatch_floor", n=0, batch=1)
     for name, model, source in _targets(cfg, ctx):
@@ -146,7 +149,7 @@ def run(cfg: dict, ctx) -> dict:
             walks = ["auto"] if method == "analytic" else \
                 ["loop", "scan"] if n <= cfg["max_loop_autodiff"] else ["scan"]
             for walk in walks:
-                f = jax.jit(jax.vmap(fns[walk][quantity, variant]))
+                f = jax.jit(jax.vmap(fns[walk][quantity, variant]), compiler_options=opts)
                 t = time_fn(f, *args, repeats=cfg["repeats"])
                 out = np.asarray(f(*args)[:8])
                 check = dict(check_rel_err_vs_analytic=rel_err(out, ref[quantity])) if quantity in ref else {}
@@ -157,7 +160,7 @@ def run(cfg: dict, ctx) -> dict:
                         f"{t['compile_s']:.2f} s, {fmt_s(t['run']['median'] / B)} per state")
             K = cfg.get("chunk")
             if K and method == "analytic" and quantity in ("id", "first", "contracted"):
-                f = chunked(fns["auto"][quantity, variant], K)
+                f = chunked(fns["auto"][quantity, variant], K, opts)
                 t = time_fn(f, *args, repeats=cfg["repeats"])
                 check = rel_err(np.asarray(f(*args)[:8]), ref[quantity])
                 ctx.record(f"{quantity}/{variant}/chunk{K}/n{n}", t, items=B, impl="lie_opt",
@@ -168,7 +171,8 @@ def run(cfg: dict, ctx) -> dict:
         if cfg["pinocchio"]:
             Q, QD, QDD, _ = states(n, cfg["batch"], seed=n)
             pinocchio_rows(ctx, source, Q, QD, QDD, ref, cfg["repeats"], model=name)
-    return dict(what="jit(vmap(f)) over `batch` states, per state = call / batch; Pinocchio: a "
+    return dict(what="jit(vmap(f)) over `batch` states, per state = call / batch, compiled with "
+                f"{'lie_opt.compiler_options() ' + repr(opts) if opts else 'XLA defaults'}; Pinocchio: a "
                 "Python loop over the states, per call")
 
 
