@@ -4,12 +4,15 @@ can be set against the device's FLOP and memory-bandwidth limits.
 
     python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
            [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
-           [--walk auto|loop|scan] [--chunk K] [--passes id first contracted full]
+           [--walk auto|loop|scan] [--chunk K] [--passes id first contracted full] [--cost-only]
 
 Each pass is jit(vmap(pass)) over ``batch`` random states (|q|, |qd|, |qdd| <= 1); time is the
 median of repeated calls after compilation; FLOPs and bytes come from the compiled program's
 ``cost_analysis()`` divided by the batch (XLA's estimate: elementwise ops count one FLOP each,
 bytes are every operand's and result's size, so fused intermediates do not count).
+
+``--cost-only``: compile and count, no timing: with ``--walk loop`` the counts of the models
+that walk their links with ``lax.scan`` (whose body XLA counts once) cover every link.
 
 ``--chunk K``: each pass also as ``jax.lax.map(pass, states, batch_size=K)`` (vmap over chunks of
 K states, one chunk after another), the two programs timed side by side, their calls
@@ -46,6 +49,7 @@ def main(argv=None) -> int:
                     help="the models' tree_walk (default: each model's own, 'auto')")
     ap.add_argument("--chunk", type=int, default=None,
                     help="also time each pass mapped over chunks of this many states")
+    ap.add_argument("--cost-only", action="store_true", help="compile and count FLOPs and bytes, no timing")
     ap.add_argument("--passes", nargs="+", choices=PASSES, default=list(PASSES[:3]),
                     help="which passes to time (default: all but the full tensor, whose memory is "
                          "n (3n)^2 numbers per state)")
@@ -75,7 +79,7 @@ def main(argv=None) -> int:
             try:
                 compiled = f.lower(*X).compile()
                 compile_s = time.perf_counter() - t0
-                t = common.time_fn(compiled, *X, repeats=7, budget_s=20.0)
+                t = None if args.cost_only else common.time_fn(compiled, *X, repeats=7, budget_s=20.0)
             except jax.errors.JaxRuntimeError as e:  # e.g. out of device memory at this batch
                 rows.append(dict(model=name, n=n, quantity=quantity, batch=args.batch, dtype=args.dtype,
                                  error=str(e).splitlines()[0][:300]))
@@ -84,13 +88,19 @@ def main(argv=None) -> int:
                 continue
             cost = compiled.cost_analysis()
             cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-            sec = t["run"]["median"]
             flops = float(cost.get("flops", float("nan"))) / args.batch
             nbytes = float(cost.get("bytes accessed", float("nan"))) / args.batch
             row = dict(model=name, n=n, quantity=quantity, batch=args.batch, dtype=args.dtype, walk=args.walk,
                        platform=jax.devices()[0].platform, device=str(jax.devices()[0].device_kind),
-                       compile_s=round(compile_s, 2), time_per_call_s=sec, states_per_s=args.batch / sec,
-                       flops_per_state=flops, bytes_per_state=nbytes,
+                       compile_s=round(compile_s, 2), flops_per_state=flops, bytes_per_state=nbytes)
+            if t is None:
+                rows.append(row)
+                print(f"{name:16s} {quantity:10s} {args.dtype} walk {args.walk}: {flops:.3g} FLOP and "
+                      f"{nbytes:.3g} B per state (compile {compile_s:.1f} s)", flush=True)
+                common.write_json(args.out, dict(command=" ".join(sys.argv), machine=common.machine(), rows=rows))
+                continue
+            sec = t["run"]["median"]
+            row.update(time_per_call_s=sec, states_per_s=args.batch / sec,
                        achieved_gflops=flops * args.batch / sec / 1e9, achieved_gbytes_s=nbytes * args.batch / sec / 1e9)
             if args.chunk:
                 row.update(_chunked(jax, fns[quantity], compiled, X, args.chunk))
