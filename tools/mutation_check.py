@@ -352,9 +352,14 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_dynamics.py::test_energy_balance_along_a_spline_motion",)),
     "contracted_hessian_dropped_term": Mutation(  # the V'^T K V' term of lam . d2tau
         S + "derivatives.py",
-        "M = M + jnp.pad(VKVh, [(0, n), (0, n)])",
-        "M = M",
+        "KSd, KS = _mv(Ks, Sdot), _mv(Ks, S)",
+        "KSd, KS = 0 * Sdot, 0 * S",
         (T + "test_derivatives.py",)),
+    "contracted_diagonal_keeps_vkv_whole": Mutation(  # V'^T K V' not halved on the (q_j, q_j) entries
+        S + "derivatives.py",
+        "_dot(Rw - 0.5 * KSd, Sdot)",
+        "_dot(Rw - KSd, Sdot)",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
     "closed_kinematic_curvature_dropped": Mutation(  # closed chains' curvature term K
         S + "closed_derivatives.py",
         "H = t.E.T @ C @ t.E + cross + cross.T + kinematic_curvature(dyn, t, t.D_red.T @ nu, lam)",

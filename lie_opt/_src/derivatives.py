@@ -43,11 +43,6 @@ __all__ = [
 ]
 
 # ----------------------------------------------------------------------------- small helpers
-def _pad_cols(M: Array, width: int) -> Array:
-    """Zero-pad the last axis of M to ``width`` columns (e.g. q, qd columns -> q, qd, qdd)."""
-    return jnp.pad(M, [(0, 0)] * (M.ndim - 1) + [(0, width - M.shape[-1])])
-
-
 def _bar(w: Array) -> Array:
     """bar(w) = [[hat(m), hat(f)], [hat(f), 0]] for a wrench w = (m, f), (..., 6) -> (..., 6, 6),
     so that ad*_x w = bar(w) x for every twist x (and bar(w)^T = -bar(w))."""
@@ -60,6 +55,11 @@ def _bar(w: Array) -> Array:
 def _mv(M: Array, v: Array) -> Array:
     """Per-link matrix-vector products: (n, 6, 6) x (n, 6) -> (n, 6)."""
     return jnp.einsum("nij,nj->ni", M, v)
+
+
+def _dot(a: Array, b: Array) -> Array:
+    """Per-link dot products: (n, k) x (n, k) -> (n,)."""
+    return jnp.einsum("jk,jk->j", a, b)
 
 
 def _outer_sum(A: Array, B: Array) -> Array:
@@ -143,18 +143,23 @@ def _own_blocks(w: _World, cols: list[tuple[Array, Array | None]]) -> list[Array
     return [_mv(w.Gs, u) - (0.0 if v is None else _mv(w.Bs, v)) for u, v in cols]
 
 
+def _tree_pairs(model: Model, up: list[tuple[Array, Array]], R: Array, D: Array) -> Array:
+    """[j, c] = sum_m A_j . B_c over the pairs (A, B) of ``up`` where c's joint is up the tree
+    from j's (j included), R_j . D_c where it is a strict descendant, zero elsewhere: pairs of
+    (n, 6), R, D (n, 6) -> (n, n)."""
+    anc = ancestor_mask(model)
+    return anc * sum(_outer_sum(A, B) for A, B in up) + (anc.T - np.eye(model.n)) * _outer_sum(R, D)
+
+
 def _pair_block(
     model: Model, w: _World, R: Array, cols: list[tuple[Array, Array | None]], D: list[Array]
 ) -> Array:
     """[j, c] = R_j . (Gs_j u_c - Bs_j w_c) where c's joint k is up the tree from j (j
     included), R_j . d_c where k is a strict descendant of j, zero elsewhere: R (n, 6), cols and
     D per column kind (q, qd, qdd) -> (n, 3n) (docs/dynamics.md §4)."""
-    anc = ancestor_mask(model)
-    up, down = anc, anc.T - np.eye(model.n)
     PG, PB = _mv(w.Gs, R), _mv(jnp.swapaxes(w.Bs, -1, -2), R)
     return jnp.concatenate([
-        up * (_outer_sum(PG, u) - (0.0 if v is None else _outer_sum(PB, v)))
-        + down * _outer_sum(R, d)
+        _tree_pairs(model, [(PG, u)] + ([] if v is None else [(-PB, v)]), R, d)
         for (u, v), d in zip(cols, D)], 1)
 
 
@@ -228,29 +233,21 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     docs/dynamics.md §6 with every jet in its world form, so that each is a per-column vector
     masked by the ancestor relation and every sum over links a subtree sum or an outer product.
     lam (n,); returns (3n, 3n)."""
-    n = model.n
     anc = ancestor_mask(model)
-    S, V, G = w.S, w.V, w.G
+    S, V, G, Sdot = w.S, w.V, w.G, w.Sdot
     cols = _columns(w)  # d Vdot_i/dx_c = u_c + ad_{w_c} V_i, d V_i/dx_c = w_c (c's joint <= i)
-    U = jnp.concatenate([u for u, _ in cols])  # (3n, 6), columns q, qd, qdd
-    W2 = jnp.concatenate([w.Sdot, S])  # (2n, 6), columns q, qd (w_c = 0 for qdd)
     Lam = anc @ (S * lam[:, None])  # (n, 6) Lam_i = sum_{j <= i} lam_j S_j, the multipliers' twist
     # (n, 6) world form of d Lam_i/dq_k (its derivative less the frame's turn ad_{S_k} Lam_i):
     # ad_{Lam_p(k)} S_k for k <= i
     L = lie.bracket(Lam - S * lam[:, None], S)
 
-    # Bilinear part P = sum_j Lam_j'^T f_j' (q rows): f_j' = G_j u_c - B_j w_c summed over the
-    # links below both j's and c's joints.
-    P = _pair_block(model, w, L, cols, _own_blocks(w, cols))
     # V'^T K V' with K = ad*_Lam G + G ad_Lam (symmetric): w_a . Ks_m w_b, m the deeper joint,
-    # formed as VKVh + VKVh^T from the entries whose column joint is up the tree from the row's
-    # (halved where the two are the same joint).
+    # halved where a and b are the same joint; KSd, KS (n, 6): Ks_k w_c for the q, qd columns.
     K = lie.ad_dual_product(Lam, G)
     alpha = _mv(G, Lam)
     Ks = _subtree_sums(model, K + jnp.swapaxes(K, -1, -2))
     abar = _subtree_sums(model, alpha)
-    KW = jnp.concatenate([_mv(Ks, w.Sdot), _mv(Ks, S)])  # (2n, 6) Ks_k w_c
-    VKVh = np.tile(anc - 0.5 * np.eye(n), (2, 2)) * _outer_sum(KW, W2)
+    KSd, KS = _mv(Ks, Sdot), _mv(Ks, S)
 
     # Linear part: weights alpha . Vdot^ab + beta . V^ab + gamma . Lam^ab, swept to the root as
     # subtree sums (the world form of the adjoint sweep); the ad_{V^ab} S qd term of Vdot^ab
@@ -259,26 +256,30 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     ua = lie.ad_dual_apply(S, abar)
     ub = lie.ad_dual_apply(S, _subtree_sums(model, beta - qd[:, None] * ua))
     ug = lie.ad_dual_apply(S, w.Fs)
-
-    # Local terms of joint j: a row in q_j over the columns of strict ancestors (ua . (u_c +
-    # ad_{w_c} V_j) + (ub + qd ad*_S ua) . w_c + ug . l_c), a row in qd_j over the q and qd
-    # columns of j and its ancestors (ua . w_c), and the (q_j, q_j) entries s_j.
-    strict = np.tile(anc - np.eye(n), (1, 3))
     Rw = ub + qd[:, None] * lie.ad_dual_apply(S, ua) - lie.ad_dual_apply(V, ua)  # (n, 6) on w_c
-    qqd = _outer_sum(Rw, W2) + _pad_cols(_outer_sum(ug, L), 2 * n)  # (n, 2n): no qdd columns
-    Rq = -strict * (_outer_sum(ua, U) + _pad_cols(qqd, 3 * n))
-    Rqd = -_pad_cols(np.tile(anc, (1, 2)) * _outer_sum(ua, W2), 3 * n)
     XA = w.A + qd[:, None] * lie.bracket(S, V) - S * qdd[:, None]  # (n, 6) (X Vdot_p)_j
-    s = (
-        jnp.einsum("jk,jk->j", ua, lie.bracket(S, XA))
-        + jnp.einsum("jk,jk->j", ub, lie.bracket(S, V))
-        + jnp.einsum("jk,jk->j", ug, lie.bracket(S, Lam))
-    )
+    s = _dot(ua, lie.bracket(S, XA)) + _dot(ub, lie.bracket(S, V)) + _dot(ug, lie.bracket(S, Lam))
 
-    # H = M + M^T with M = P + R + VKVh + diag(s) / 2.
-    top = P + Rq + jnp.pad(jnp.diag(0.5 * s), [(0, 0), (0, 2 * n)])
-    M = jnp.concatenate([top, Rqd, jnp.zeros((n, 3 * n), top.dtype)])
-    M = M + jnp.pad(VKVh, [(0, n), (0, n)])
+    # H = M + M^T. M's q rows: the bilinear part sum_j Lam_j'^T f_j' (f_j' = G_j u_c - B_j w_c
+    # summed over the links below both j's and c's joints: Gs L . u_c - Bs^T L . w_c up the
+    # tree, L_j . d_c down it), joint j's local terms over its strict ancestors' columns
+    # (-ua . u_c - Rw . w_c - ug . L_c) and KSd . w_c, one product per column kind, with the
+    # diagonal (c = j) corrected to its own terms and s / 2. M's qd rows: (KS - ua) . w_c up the
+    # tree, the diagonal's KS halved. M's qdd rows are zero.
+    (a, _), (u_qd, _), _ = cols
+    D = _own_blocks(w, cols)
+    PG, PB = _mv(w.Gs, L), _mv(jnp.swapaxes(w.Bs, -1, -2), L)
+    Aq, Bq, Aqd = PG - ua, KSd - PB - Rw, KS - ua
+    M_qq = _tree_pairs(model, [(Aq, a), (Bq, Sdot), (-ug, L)], L, D[0]) + jnp.diag(
+        _dot(ua, a) + _dot(Rw - 0.5 * KSd, Sdot) + _dot(ug, L) + 0.5 * s)
+    M_qqd = _tree_pairs(model, [(Aq, u_qd), (Bq, S)], L, D[1]) + jnp.diag(
+        _dot(ua, u_qd) + _dot(Rw - 0.5 * KSd, S))
+    M_qqdd = _tree_pairs(model, [(Aq, S)], L, D[2]) + jnp.diag(_dot(ua, S))
+    M_qdq = anc * _outer_sum(Aqd, Sdot) - jnp.diag(0.5 * _dot(KS, Sdot))
+    M_qdqd = anc * _outer_sum(Aqd, S) - jnp.diag(0.5 * _dot(KS, S))
+    z = jnp.zeros_like(M_qq)
+    rows = ([M_qq, M_qqd, M_qqdd], [M_qdq, M_qdqd, z], [z, z, z])
+    M = jnp.concatenate([jnp.concatenate(r, 1) for r in rows])
     return M + M.T
 
 
