@@ -228,14 +228,11 @@ def inverse_dynamics_derivatives(
 
 
 # ----------------------------------------------------------------------------- contracted
-def _contracted_terms(
-    model: Model, w: _World, qd: Array, qdd: Array, lam: Array
-) -> tuple[Array, ...]:
-    """lam . d2tau/dx2 = M + M^T from the world terms, as M's blocks: the body-frame
-    contraction of docs/dynamics.md §6 with every jet in its world form, so that each is a
-    per-column vector masked by the ancestor relation and every sum over links a subtree sum or
-    an outer product. lam (n,); returns (M_qq, M_qqd, M_qqdd, M_qdq, M_qdqd), each (n, n), for
-    :func:`_symmetrized`."""
+def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array) -> Array:
+    """lam . d2tau/dx2 (3n, 3n) from the world terms: the body-frame contraction of
+    docs/dynamics.md §6 with every jet in its world form, so that each is a per-column vector
+    masked by the ancestor relation and every sum over links a subtree sum or an outer product.
+    lam (n,); returns (3n, 3n)."""
     anc = ancestor_mask(model)
     S, V, G, Sdot = w.S, w.V, w.G, w.Sdot
     cols = _columns(w)  # d Vdot_i/dx_c = u_c + ad_{w_c} V_i, d V_i/dx_c = w_c (c's joint <= i)
@@ -280,25 +277,17 @@ def _contracted_terms(
     M_qqdd = _tree_pairs(model, [(Aq, S)], L, D[2]) + jnp.diag(_dot(ua, S))
     M_qdq = anc * _outer_sum(Aqd, Sdot) - jnp.diag(0.5 * _dot(KS, Sdot))
     M_qdqd = anc * _outer_sum(Aqd, S) - jnp.diag(0.5 * _dot(KS, S))
-    return M_qq, M_qqd, M_qqdd, M_qdq, M_qdqd
-
-
-def _symmetrized(M: tuple[Array, ...]) -> Array:
-    """H = M + M^T (..., 3n, 3n) from M's blocks (M_qq, M_qqd, M_qqdd, M_qdq, M_qdqd), each
-    (..., n, n); M's other blocks are zero."""
-    qq, qqd, qqdd, qdq, qdqd = M
-    t = lambda x: jnp.swapaxes(x, -1, -2)  # noqa: E731
-    z = jnp.zeros_like(qq)
-    upper = qqd + t(qdq)
-    rows = ([qq + t(qq), upper, qqdd], [t(upper), qdqd + t(qdqd), z], [t(qqdd), z, z])
-    return jnp.concatenate([jnp.concatenate(r, -1) for r in rows], -2)
+    z = jnp.zeros_like(M_qq)
+    rows = ([M_qq, M_qqd, M_qqdd], [M_qdq, M_qdqd, z], [z, z, z])
+    M = jnp.concatenate([jnp.concatenate(r, 1) for r in rows])
+    return M + M.T
 
 
 def _contracted(
     model: Model, q: Array, qd: Array, qdd: Array, lam: Array, f_ext: Array | None
 ) -> Array:
     """lam . d2tau/dx2 (3n, 3n) of one state (docs/dynamics.md §6)."""
-    return _symmetrized(_contracted_terms(model, _world_terms(model, q, qd, qdd, f_ext), qd, qdd, lam))
+    return _contracted_terms(model, _world_terms(model, q, qd, qdd, f_ext), qd, qdd, lam)
 
 
 def _torques_jacobian_contracted(
@@ -310,7 +299,7 @@ def _torques_jacobian_contracted(
     w = _world_terms(model, q, qd, qdd, f_ext)
     tau, D = _first_order_terms(model, w, q, qd, qdd)
     lam = weights(tau, D)
-    return tau, D, _symmetrized(_contracted_terms(model, w, qd, qdd, lam))
+    return tau, D, _contracted_terms(model, w, qd, qdd, lam)
 
 
 def inverse_dynamics_contracted_hessian(
@@ -350,7 +339,7 @@ def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | 
     linear in lam), the world terms formed once (docs/dynamics.md §5)."""
     w = _world_terms(model, q, qd, qdd, f_ext)
     unit = jnp.eye(model.n, dtype=q.dtype)
-    return _symmetrized(jax.vmap(lambda e: _contracted_terms(model, w, qd, qdd, e))(unit))
+    return jax.vmap(lambda e: _contracted_terms(model, w, qd, qdd, e))(unit)
 
 
 def inverse_dynamics_second_derivatives(
