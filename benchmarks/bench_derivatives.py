@@ -7,8 +7,8 @@
 
 ``--chunk K``: the analytic passes also mapped over chunks of K states; ``--robots``: robots of
 ``lie_opt.robots`` after the chains (rigid; Pinocchio's model from the same URDF);
-``--compiler-options lie_opt``: lie_opt's passes compiled with ``lie_opt.compiler_options()``
-(the options of lie_opt's own solves) instead of XLA's defaults.
+``--compiler-options lie_opt``: every JAX row (analytic, autodiff, chunked) compiled with
+``lie_opt.compiler_options()`` (the options of lie_opt's own solves) instead of XLA's defaults.
 
 Settings start from the full preset's derivatives block (--quick: the quick preset's); CPU,
 float64. The same as ``python -m benchmarks run --only derivatives --set derivatives.KEY=...``.

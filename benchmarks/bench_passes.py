@@ -1,6 +1,6 @@
 """States per second of the per-state passes (inverse dynamics, first derivatives, contracted
-Hessian, full second-derivative tensor) at a large batch, with XLA's own count of FLOPs and bytes per state, so that each rate
-can be set against the device's FLOP and memory-bandwidth limits.
+Hessian, full second-derivative tensor) at a large batch, with XLA's own count of FLOPs and bytes
+per state, so that each rate can be set against the device's FLOP and memory-bandwidth limits.
 
     python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
            [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
@@ -11,8 +11,10 @@ median of repeated calls after compilation; FLOPs and bytes come from the compil
 ``cost_analysis()`` divided by the batch (XLA's estimate: elementwise ops count one FLOP each,
 bytes are every operand's and result's size, so fused intermediates do not count).
 
-``--cost-only``: compile and count, no timing: with ``--walk loop`` the counts of the models
-that walk their links with ``lax.scan`` (whose body XLA counts once) cover every link.
+``--cost-only``: compile and count, no timing (nor ``--chunk``): with ``--walk loop`` the counts
+of the models that walk their links with ``lax.scan`` (whose body XLA counts once) cover every
+link. XLA's counts depend on the compiled program, the batch included: count at the batch you
+time.
 
 ``--chunk K``: each pass also as ``jax.lax.map(pass, states, batch_size=K)`` (vmap over chunks of
 K states, one chunk after another), the two programs timed side by side, their calls
@@ -51,7 +53,7 @@ def main(argv=None) -> int:
                     help="also time each pass mapped over chunks of this many states")
     ap.add_argument("--cost-only", action="store_true", help="compile and count FLOPs and bytes, no timing")
     ap.add_argument("--passes", nargs="+", choices=PASSES, default=list(PASSES[:3]),
-                    help="which passes to time (default: all but the full tensor, whose memory is "
+                    help="which passes to run (default: all but the full tensor, whose memory is "
                          "n (3n)^2 numbers per state)")
     args = ap.parse_args(argv)
     jax = common.setup_jax(args.device, args.dtype)

@@ -14,6 +14,8 @@ also mapped over chunks of K states (``jax.lax.map(..., batch_size=K)``, method 
 chunked"), each checked against the vmapped pass. ``robots`` (optional): robots of
 ``lie_opt.robots`` measured the same way after the chains, rigid (joint damping, armature and
 springs zeroed, which Pinocchio's rnea does not model), Pinocchio's model from the same URDF.
+``compiler_options`` "xla" (default) or "lie_opt": every JAX row compiled with XLA's default
+options or with ``lie_opt.compiler_options()``.
 """
 
 from __future__ import annotations
@@ -131,6 +133,8 @@ def _targets(cfg: dict, ctx) -> Iterator[tuple[str, lie_opt.Model, dict]]:
 def run(cfg: dict, ctx) -> dict:
     # "xla": XLA's default options; "lie_opt": lie_opt.compiler_options(), those lie_opt's own
     # solves compile with (None, i.e. XLA's defaults, off the CPU).
+    if cfg.get("compiler_options", "xla") not in ("xla", "lie_opt"):
+        raise ValueError(f"compiler_options must be 'xla' or 'lie_opt', got {cfg['compiler_options']!r}")
     opts = lie_opt.compiler_options() if cfg.get("compiler_options", "xla") == "lie_opt" else None
     floor = time_fn(jax.jit(lambda x: x + 1.0), jnp.ones(3), repeats=cfg["repeats"])
     ctx.record("dispatch_floor", floor, impl="jax", method="-", quantity="dispatch_floor", n=0, batch=1)

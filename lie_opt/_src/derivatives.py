@@ -144,7 +144,7 @@ def _own_blocks(w: _World, cols: list[tuple[Array, Array | None]]) -> list[Array
 
 
 def _tree_pairs(model: Model, up: list[tuple[Array, Array]], R: Array, D: Array) -> Array:
-    """[j, c] = sum_m A_j . B_c over the pairs (A, B) of ``up`` where c's joint is up the tree
+    """[j, c] = sum over the pairs (A, B) of ``up`` of A_j . B_c where c's joint is up the tree
     from j's (j included), R_j . D_c where it is a strict descendant, zero elsewhere: pairs of
     (n, 6), R, D (n, 6) -> (n, n)."""
     anc = ancestor_mask(model)
@@ -241,8 +241,9 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     # ad_{Lam_p(k)} S_k for k <= i
     L = lie.bracket(Lam - S * lam[:, None], S)
 
-    # V'^T K V' with K = ad*_Lam G + G ad_Lam (symmetric): w_a . Ks_m w_b, m the deeper joint,
-    # halved where a and b are the same joint; KSd, KS (n, 6): Ks_k w_c for the q, qd columns.
+    # V'^T K V' with K = ad*_Lam G + G ad_Lam (symmetric): w_a . Ks_m w_b, m the deeper joint;
+    # M takes its entries whose column joint is up the tree from the row's, halved where the two
+    # are the same joint. KSd, KS (n, 6): Ks_k w_k for joint k's q (Sdot_k) and qd (S_k) rows.
     K = lie.ad_dual_product(Lam, G)
     alpha = _mv(G, Lam)
     Ks = _subtree_sums(model, K + jnp.swapaxes(K, -1, -2))
@@ -260,12 +261,13 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     XA = w.A + qd[:, None] * lie.bracket(S, V) - S * qdd[:, None]  # (n, 6) (X Vdot_p)_j
     s = _dot(ua, lie.bracket(S, XA)) + _dot(ub, lie.bracket(S, V)) + _dot(ug, lie.bracket(S, Lam))
 
-    # H = M + M^T. M's q rows: the bilinear part sum_j Lam_j'^T f_j' (f_j' = G_j u_c - B_j w_c
-    # summed over the links below both j's and c's joints: Gs L . u_c - Bs^T L . w_c up the
-    # tree, L_j . d_c down it), joint j's local terms over its strict ancestors' columns
-    # (-ua . u_c - Rw . w_c - ug . L_c) and KSd . w_c, one product per column kind, with the
-    # diagonal (c = j) corrected to its own terms and s / 2. M's qd rows: (KS - ua) . w_c up the
-    # tree, the diagonal's KS halved. M's qdd rows are zero.
+    # H = M + M^T, M's blocks (n, n). M's q rows: the bilinear part sum_j Lam_j'^T f_j' (f_j' =
+    # G_j u_c - B_j w_c summed over the links below both j's and c's joints: Gs L . u_c -
+    # Bs^T L . w_c up the tree, L_j . d_c down it), joint j's local terms over its strict
+    # ancestors' columns (-ua . u_c - Rw . w_c, and -ug . L_c on q columns) and KSd . w_c up the
+    # tree (j included): one masked product per row vector Aq, Bq, -ug (n, 6) per column kind.
+    # On the diagonal (c = j) the local terms are removed, KSd . w halved and s / 2 added. M's
+    # qd rows: Aqd . w_c up the tree, KS . w halved on the diagonal. M's qdd rows are zero.
     (a, _), (u_qd, _), _ = cols
     D = _own_blocks(w, cols)
     PG, PB = _mv(w.Gs, L), _mv(jnp.swapaxes(w.Bs, -1, -2), L)

@@ -1,5 +1,5 @@
 #!/bin/bash
-# usage: bash .snap/gpu2.sh OUTDIR: the scan and loop walks side by side at n = 28, 64 on the GPU
+# usage: bash run.sh OUTDIR: the scan and loop walks side by side at n = 28, 64 on the GPU
 set -u
 FINAL=$1; OUT=/tmp/res2; mkdir -p $OUT; STORE=$(pwd)/benchmarks/results/models
 export PYTHONUNBUFFERED=1

@@ -1,5 +1,5 @@
 #!/bin/bash
-# usage: bash .snap/gpu.sh OUTDIR   (run from the repository root on the device machine)
+# usage: bash run.sh OUTDIR   (run from the repository root on the device machine)
 set -u
 FINAL=$1; OUT=/tmp/res; mkdir -p $OUT; ROOT=$(pwd); STORE=$ROOT/benchmarks/results/models
 export PYTHONUNBUFFERED=1
