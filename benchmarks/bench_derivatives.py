@@ -2,13 +2,14 @@
 
     python benchmarks/bench_derivatives.py [--quick] [--ns 2 7 14 28] [--batch B] [--repeats R]
         [--model random|planar] [--max-loop-autodiff N] [--max-autodiff-tensor N] [--no-pinocchio]
-        [--chunk K] [--robots panda ...] [--compiler-options xla|lie_opt]
+        [--chunk K] [--robots panda ...] [--compiler-options xla|lie_opt] [--analytic-walk auto|loop|scan]
         [--out benchmarks/results/derivatives_cpu.json]
 
 ``--chunk K``: the analytic passes also mapped over chunks of K states; ``--robots``: robots of
 ``lie_opt.robots`` after the chains (rigid; Pinocchio's model from the same URDF);
 ``--compiler-options lie_opt``: every JAX row (analytic, autodiff, chunked) compiled with
-``lie_opt.compiler_options()`` (the options of lie_opt's own solves) instead of XLA's defaults.
+``lie_opt.compiler_options()`` (the options of lie_opt's own solves) instead of XLA's defaults; ``--analytic-walk loop``: the
+analytic rows with their tree walks unrolled at every size (the default unrolls up to 16 links).
 
 Settings start from the full preset's derivatives block (--quick: the quick preset's); CPU,
 float64. The same as ``python -m benchmarks run --only derivatives --set derivatives.KEY=...``.
@@ -35,6 +36,8 @@ def main(argv=None) -> int:
     ap.add_argument("--robots", nargs="+", help="robots of lie_opt.robots measured after the chains")
     ap.add_argument("--compiler-options", dest="compiler_options", choices=("xla", "lie_opt"),
                     help="lie_opt's passes compiled with XLA's defaults or lie_opt.compiler_options()")
+    ap.add_argument("--analytic-walk", dest="analytic_walk", choices=("auto", "loop", "scan"),
+                    help="the tree walk of the analytic rows (default: each model's own, 'auto')")
     ap.add_argument("--no-pinocchio", dest="pinocchio", action="store_false", default=None)
     ap.add_argument("--out", type=Path, default=common.REPO / "benchmarks/results/derivatives_cpu.json")
     args = vars(ap.parse_args(argv))

@@ -3,7 +3,7 @@ autodiff, on ``{model}_chain_n`` (random_chain_xml(n, seed=0), or planar_chain_x
 
 Every JAX figure is jit(vmap(f)) over ``batch`` states, per state = call / batch; the full
 second-derivative tensor runs fewer states at large n (``second_budget`` bytes of intermediates).
-The analytic passes run on the model's own tree walk ("auto"); autodiff runs with the walk
+The analytic passes run on the model's own tree walk ("auto", or ``analytic_walk``); autodiff runs with the walk
 unrolled (up to n = ``max_loop_autodiff``) and as lax.scan. Pinocchio's rnea and
 computeRNEADerivatives are timed per state in a Python loop ("C++, Python loop"), and with
 ComputeRNEASecondOrderDerivatives (the full tensors) in a C++ loop over the same states
@@ -15,7 +15,8 @@ chunked"), each checked against the vmapped pass. ``robots`` (optional): robots 
 ``lie_opt.robots`` measured the same way after the chains, rigid (joint damping, armature and
 springs zeroed, which Pinocchio's rnea does not model), Pinocchio's model from the same URDF.
 ``compiler_options`` "xla" (default) or "lie_opt": every JAX row compiled with XLA's default
-options or with ``lie_opt.compiler_options()``.
+options or with ``lie_opt.compiler_options()``. ``analytic_walk`` "auto" (default), "loop" or
+"scan": the tree walk of the analytic rows.
 """
 
 from __future__ import annotations
@@ -136,6 +137,9 @@ def run(cfg: dict, ctx) -> dict:
     if cfg.get("compiler_options", "xla") not in ("xla", "lie_opt"):
         raise ValueError(f"compiler_options must be 'xla' or 'lie_opt', got {cfg['compiler_options']!r}")
     opts = lie_opt.compiler_options() if cfg.get("compiler_options", "xla") == "lie_opt" else None
+    aw = cfg.get("analytic_walk", "auto")
+    if aw not in ("auto", "loop", "scan"):
+        raise ValueError(f"analytic_walk must be 'auto', 'loop' or 'scan', got {aw!r}")
     floor = time_fn(jax.jit(lambda x: x + 1.0), jnp.ones(3), repeats=cfg["repeats"])
     ctx.record("dispatch_floor", floor, impl="jax", method="-", quantity="dispatch_floor", n=0, batch=1)
     for name, model, source in _targets(cfg, ctx):
@@ -150,7 +154,7 @@ def run(cfg: dict, ctx) -> dict:
             if quantity == "second":  # ~4 stacked (n, 6, 3n, 3n) intermediates per state
                 B = min(B, max(8, int(cfg["second_budget"] / (4 * n * 6 * (3 * n) ** 2 * 8))))
             args = [jnp.asarray(a) for a in states(n, B, seed=n)]
-            walks = ["auto"] if method == "analytic" else \
+            walks = [aw] if method == "analytic" else \
                 ["loop", "scan"] if n <= cfg["max_loop_autodiff"] else ["scan"]
             for walk in walks:
                 f = jax.jit(jax.vmap(fns[walk][quantity, variant]), compiler_options=opts)
@@ -164,11 +168,11 @@ def run(cfg: dict, ctx) -> dict:
                         f"{t['compile_s']:.2f} s, {fmt_s(t['run']['median'] / B)} per state")
             K = cfg.get("chunk")
             if K and method == "analytic" and quantity in ("id", "first", "contracted"):
-                f = chunked(fns["auto"][quantity, variant], K, opts)
+                f = chunked(fns[aw][quantity, variant], K, opts)
                 t = time_fn(f, *args, repeats=cfg["repeats"])
                 check = rel_err(np.asarray(f(*args)[:8]), ref[quantity])
                 ctx.record(f"{quantity}/{variant}/chunk{K}/n{n}", t, items=B, impl="lie_opt",
-                           method="analytic, chunked", quantity=quantity, variant=variant, walk="auto",
+                           method="analytic, chunked", quantity=quantity, variant=variant, walk=aw,
                            chunk=K, n=n, batch=B, model=name, check_rel_err_vs_analytic=check)
                 ctx.log(f"  n={n:3d} {quantity:10s} {variant:24s} chunks of {K} over {B:5d}: compile "
                         f"{t['compile_s']:.2f} s, {fmt_s(t['run']['median'] / B)} per state")
