@@ -172,7 +172,7 @@ def _first_order_terms(
     cols = _columns(w)
     D = _own_blocks(w, cols)
     D[0] = D[0] - lie.ad_dual_apply(w.S, w.Fs)  # q columns: -ad*_S F turns with q_k
-    tau = jnp.einsum("ja,ja->j", w.S, w.Fs) + joint_space_terms(model, q, qd, qdd)
+    tau = _dot(w.S, w.Fs) + joint_space_terms(model, q, qd, qdd)
     dtau = _pair_block(model, w, w.S, cols, D)
     # Joint-space terms are diagonal in each block: stiffness (q), damping (qd), armature (qdd).
     diag = jnp.concatenate([model.stiffness, model.damping, model.armature]).astype(dt)
