@@ -5,6 +5,7 @@ per state, so that each rate can be set against the device's FLOP and memory-ban
     python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
            [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
            [--walk auto|loop|scan] [--chunk K] [--passes id first contracted full] [--cost-only]
+           [--fused xla|pallas] [--block 128] [--num-warps 4]
 
 Each pass is jit(vmap(pass)) over ``batch`` random states (|q|, |qd|, |qdd| <= 1); time is the
 median of repeated calls after compilation; FLOPs and bytes come from the compiled program's
@@ -21,11 +22,18 @@ K states, one chunk after another), the two programs timed side by side, their c
 alternating (min and median of 7 each); the row records both and the largest difference of their
 outputs relative to the largest output. On a CPU, chunks small enough for the cache keep each
 operation's intermediates there instead of in memory.
+
+``--fused BACKEND``: each pass also as ``lie_opt.fused_vmap(pass, model, backend=BACKEND)`` (the
+per-state program evaluated entry by entry over the batch: one Pallas kernel on a GPU, or one XLA
+program of elementwise loops), timed side by side with the vmap in the same way, with its compile
+time, the number of elementwise operations per state left after folding (``lane_ops``) and the
+outputs' largest difference relative to the largest output.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -51,6 +59,10 @@ def main(argv=None) -> int:
                     help="the models' tree_walk (default: each model's own, 'auto')")
     ap.add_argument("--chunk", type=int, default=None,
                     help="also time each pass mapped over chunks of this many states")
+    ap.add_argument("--fused", choices=("xla", "pallas"), default=None,
+                    help="also time each pass as lie_opt.fused_vmap with this backend")
+    ap.add_argument("--block", type=int, default=128, help="states per Pallas program (--fused pallas)")
+    ap.add_argument("--num-warps", type=int, default=4, help="warps per Pallas program (--fused pallas)")
     ap.add_argument("--cost-only", action="store_true", help="compile and count FLOPs and bytes, no timing")
     ap.add_argument("--passes", nargs="+", choices=PASSES, default=list(PASSES[:3]),
                     help="which passes to run (default: all but the full tensor, whose memory is "
@@ -68,15 +80,10 @@ def main(argv=None) -> int:
         model = store.get(name)
         model = model if args.walk == "auto" else model.replace(tree_walk=args.walk)
         n = model.n
-        fns = {
-            "id": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics(model, q, qd, qdd),
-            "first": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_derivatives(model, q, qd, qdd),
-            "contracted": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_contracted_hessian(model, q, qd, qdd, lam),
-            "full": lambda q, qd, qdd, lam: lie_opt.inverse_dynamics_second_derivatives(model, q, qd, qdd),
-        }
+        passes = {name: functools.partial(pass_fn(name), model) for name in args.passes}
         X = [jnp.asarray(a) for a in np.random.default_rng(0).uniform(-1, 1, (4, args.batch, n))]
         for quantity in args.passes:
-            f = jax.jit(jax.vmap(fns[quantity]))
+            f = jax.jit(jax.vmap(passes[quantity]))
             t0 = time.perf_counter()
             try:
                 compiled = f.lower(*X).compile()
@@ -105,12 +112,17 @@ def main(argv=None) -> int:
             row.update(time_per_call_s=sec, states_per_s=args.batch / sec,
                        achieved_gflops=flops * args.batch / sec / 1e9, achieved_gbytes_s=nbytes * args.batch / sec / 1e9)
             if args.chunk:
-                row.update(_chunked(jax, fns[quantity], compiled, X, args.chunk))
-                print(f"{name:16s} {quantity:10s} chunks of {args.chunk}: per state "
-                      f"{row['vmap_min_s'] / args.batch * 1e6:.2f} us (vmap) -> "
-                      f"{row['chunked_min_s'] / args.batch * 1e6:.2f} us, compile "
-                      f"{row['chunked_compile_s']:.1f} s, relative difference "
-                      f"{row['chunked_relative_difference']:.1e}", flush=True)
+                row.update(chunk=args.chunk, **_side_by_side(
+                    jax, "chunked", common.chunked(passes[quantity], args.chunk), compiled, X))
+                _print_side_by_side(name, quantity, f"chunks of {args.chunk}", "chunked", row, args.batch)
+            if args.fused:
+                g = jax.jit(lie_opt.fused_vmap(pass_fn(quantity), model, backend=args.fused,
+                                               block=args.block, num_warps=args.num_warps))
+                ops = lie_opt.count_lane_ops(pass_fn(quantity), model, *[jax.ShapeDtypeStruct((n,), X[0].dtype)] * 4)
+                row.update(fused=args.fused, block=args.block, num_warps=args.num_warps, lane_ops=ops,
+                           **_side_by_side(jax, "fused", g, compiled, X))
+                row["fused_states_per_s"] = args.batch / row["fused_median_s"]
+                _print_side_by_side(name, quantity, f"fused ({args.fused}, {ops} ops)", "fused", row, args.batch)
             rows.append(row)
             print(f"{name:16s} {quantity:10s} {args.dtype} B={args.batch}: {args.batch / sec:.3e} states/s, "
                   f"{flops:.3g} FLOP and {nbytes:.3g} B per state -> {row['achieved_gflops']:.1f} GFLOP/s, "
@@ -119,27 +131,48 @@ def main(argv=None) -> int:
     return 0
 
 
-def _chunked(jax, fn, vmapped, X, chunk: int) -> dict:
-    """``fn`` mapped over chunks of ``chunk`` states, compiled and timed side by side with the
-    compiled vmap ``vmapped`` (calls alternating), and the outputs' largest difference."""
+def pass_fn(quantity: str):
+    """The pass ``quantity`` as fn(model, q, qd, qdd, lam) for one state (lam unused but by the
+    contracted Hessian); imports lie_opt after setup_jax has picked the backend."""
+    import lie_opt
+
+    return {
+        "id": lambda model, q, qd, qdd, lam: lie_opt.inverse_dynamics(model, q, qd, qdd),
+        "first": lambda model, q, qd, qdd, lam: lie_opt.inverse_dynamics_derivatives(model, q, qd, qdd),
+        "contracted": lambda model, q, qd, qdd, lam: lie_opt.inverse_dynamics_contracted_hessian(
+            model, q, qd, qdd, lam),
+        "full": lambda model, q, qd, qdd, lam: lie_opt.inverse_dynamics_second_derivatives(model, q, qd, qdd),
+    }[quantity]
+
+
+def _side_by_side(jax, key: str, other, vmapped, X) -> dict:
+    """The jit function ``other`` compiled and timed side by side with the compiled vmap
+    ``vmapped`` (calls alternating, 7 each), and the outputs' largest difference relative to the
+    largest output: {key}_compile_s, {key}_relative_difference, {vmap,key}_{min,median}_s."""
     import numpy as np
 
     t0 = time.perf_counter()
-    mapped = common.chunked(fn, chunk).lower(*X).compile()
+    other = other.lower(*X).compile()
     compile_s = time.perf_counter() - t0
-    ref, got = (jax.tree.leaves(jax.block_until_ready(c(*X))) for c in (vmapped, mapped))
+    ref, got = (jax.tree.leaves(jax.block_until_ready(c(*X))) for c in (vmapped, other))
     scale = max(float(np.max(np.abs(r))) for r in ref)
     diff = max(float(np.max(np.abs(np.asarray(r) - np.asarray(g)))) for r, g in zip(ref, got))
-    walls = {"vmap": [], "chunked": []}
+    walls = {"vmap": [], key: []}
     for _ in range(7):
-        for key, c in (("vmap", vmapped), ("chunked", mapped)):
+        for k, c in (("vmap", vmapped), (key, other)):
             t0 = time.perf_counter()
             jax.block_until_ready(c(*X))
-            walls[key].append(time.perf_counter() - t0)
-    out = dict(chunk=chunk, chunked_compile_s=round(compile_s, 2), chunked_relative_difference=diff / scale)
-    for key, w in walls.items():
-        out[f"{key}_min_s"], out[f"{key}_median_s"] = min(w), float(np.median(w))
+            walls[k].append(time.perf_counter() - t0)
+    out = {f"{key}_compile_s": round(compile_s, 2), f"{key}_relative_difference": diff / scale}
+    for k, w in walls.items():
+        out[f"{k}_min_s"], out[f"{k}_median_s"] = min(w), float(np.median(w))
     return out
+
+
+def _print_side_by_side(name: str, quantity: str, what: str, key: str, row: dict, batch: int) -> None:
+    print(f"{name:16s} {quantity:10s} {what}: per state {row['vmap_min_s'] / batch * 1e6:.3g} us (vmap) -> "
+          f"{row[key + '_min_s'] / batch * 1e6:.3g} us, compile {row[key + '_compile_s']:.1f} s, relative "
+          f"difference {row[key + '_relative_difference']:.1e}", flush=True)
 
 
 if __name__ == "__main__":

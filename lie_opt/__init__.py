@@ -32,6 +32,8 @@ from lie_opt._src.dynamics import inverse_dynamics as inverse_dynamics
 from lie_opt._src.dynamics import link_poses as link_poses
 from lie_opt._src.dynamics import mass_matrix as mass_matrix
 from lie_opt._src.interface import Dynamics as Dynamics
+from lie_opt._src.lanes import count_lane_ops as count_lane_ops
+from lie_opt._src.lanes import fused_vmap as fused_vmap
 from lie_opt._src.machine import machine_info as machine_info
 from lie_opt._src.mjcf import from_mujoco as from_mujoco
 from lie_opt._src.mjcf import load_mjcf as load_mjcf

@@ -30,6 +30,10 @@ TOL = {
     # Central differences with step h = 1e-6 (relative): truncation O(h^2 |f'''|) ~ 1e-12 and
     # rounding O(eps |f| / h) ~ 1e-10 relative; 1e-6 leaves room for large third derivatives.
     "finite_difference": 1e-6,
+    # lie_opt.fused_vmap against jax.vmap of the same pass: the same operations entry by entry,
+    # sums in another order (balanced trees) and products with constant zeros and ones dropped;
+    # rounding only, measured ~1e-16 to 5e-16 relative.
+    "lanes_vs_vmap": 1e-12,
     # Two converged Newton solves whose gradients differ by rounding: the optimum moves by
     # ~ H^-1 * (gradient rounding) ~ cond(H) * eps; the two-link Hessian has cond ~ 1e4.
     "optimum_analytic_vs_autodiff": 1e-9,

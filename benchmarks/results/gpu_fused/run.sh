@@ -1,0 +1,26 @@
+#!/bin/bash
+# usage: bash run.sh OUTDIR PHASE...   (from the repository root on the device machine)
+# Each pass as jit(vmap) and as lie_opt.fused_vmap(..., backend="pallas"), side by side
+# (bench_passes.py --fused pallas), batch 65,536, per model and dtype; each run under a timeout.
+set -u
+FINAL=$1; shift; OUT=/tmp/res; mkdir -p $OUT; STORE=benchmarks/results/models
+export PYTHONUNBUFFERED=1
+nvidia-smi > $OUT/nvidia-smi.txt 2>&1
+python -c "import jax; print(jax.__version__, jax.devices())"
+run() {  # limit_s dtype pass block warps -- models...
+  local lim=$1 dt=$2 p=$3 blk=$4 nw=$5; shift 6
+  echo "=== $p $dt block $blk warps $nw: $* $(date -u +%FT%TZ)"
+  timeout $lim python benchmarks/bench_passes.py --device gpu --dtype $dt --batch 65536 --store $STORE \
+    --models "$@" --passes $p --fused pallas --block $blk --num-warps $nw \
+    --out $OUT/${p}_${dt}_b${blk}_w${nw}_$(echo "$@" | tr ' ' '+').json 2>&1 | grep -v "^W0000\|^I0000"
+  tar czf $FINAL/res.tgz -C /tmp res
+}
+for phase in "$@"; do
+  case $phase in
+    id) for dt in float64 float32; do run 200 $dt id 128 4 -- random_chain_2 random_chain_7 robot_panda; done ;;
+    first) for dt in float64 float32; do run 280 $dt first 128 4 -- random_chain_2 random_chain_7 robot_panda; done ;;
+    contracted) for dt in float64 float32; do run 280 $dt contracted 128 4 -- random_chain_2 random_chain_7; done ;;
+    sweep) for bw in "64 2" "128 2" "256 4" "256 8"; do run 150 float64 id $bw -- random_chain_7; done ;;
+  esac
+done
+echo "=== done $(date -u +%FT%TZ)"

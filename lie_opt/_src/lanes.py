@@ -1,0 +1,507 @@
+"""A per-state function over a batch as one elementwise program: every scalar of the state is
+a lane, a vector over the batch (docs/batching.md).
+
+:func:`fused_vmap` traces ``fn(model, *state)`` for one state, with the model's numbers as
+constants, and evaluates that program one scalar at a time: each array becomes a numpy array of
+its entries, each entry a constant or a lane of shape (batch,). Products with a constant zero
+or one and sums with a zero vanish at trace time (the zeros of the joint screws, of the
+ancestor masks and of the home frames), and what is left is straight-line elementwise code over
+lanes, with no batched small matrix products. On a GPU it runs as one Pallas kernel per block
+of states (each state's pass in registers); elsewhere as one XLA program of elementwise loops.
+
+Folding ``0 * x`` to 0 assumes finite values: a NaN or infinity in a state is not carried into
+the outputs that the zero drops.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array, lax
+from jax.extend import core as jcore
+
+from .checks import check_count
+from .model import Model
+
+__all__ = ["fused_vmap", "BACKENDS", "trace_state_program", "evaluate_lanes", "count_lane_ops"]
+
+BACKENDS = ("auto", "xla", "pallas")
+
+Entry = Any  # a numpy scalar (a constant) or an Array of shape (batch,) (a lane)
+
+
+# ------------------------------------------------------------------------- one entry at a time
+def _const(x: Entry) -> bool:
+    return isinstance(x, (np.generic, int, float, bool))
+
+
+def _py(x: Entry) -> Entry:
+    """A constant as a Python scalar (weakly typed beside a lane); a lane unchanged."""
+    return x.item() if isinstance(x, np.generic) else x
+
+
+def _add(a: Entry, b: Entry) -> Entry:
+    if _const(a) and _const(b):
+        return a + b
+    if _const(a) and a == 0:
+        return b
+    if _const(b) and b == 0:
+        return a
+    return _py(a) + _py(b)
+
+
+def _sub(a: Entry, b: Entry) -> Entry:
+    if _const(a) and _const(b):
+        return a - b
+    if _const(b) and b == 0:
+        return a
+    if _const(a) and a == 0:
+        return -b
+    return _py(a) - _py(b)
+
+
+def _mul(a: Entry, b: Entry) -> Entry:
+    if _const(a) and _const(b):
+        return a * b
+    if _const(b):
+        a, b = b, a
+    if _const(a):
+        if a == 0:
+            return a
+        if a == 1:
+            return b
+        if a == -1:
+            return -b
+    return _py(a) * _py(b)
+
+
+def _div(a: Entry, b: Entry) -> Entry:
+    if _const(a) and _const(b):
+        return a / b
+    if _const(a) and a == 0:
+        return a
+    if _const(b) and b == 1:
+        return a
+    return _py(a) / _py(b)
+
+
+def _unary(np_fn: Callable, jnp_fn: Callable) -> Callable:
+    return lambda x: np_fn(x) if _const(x) else jnp_fn(x)
+
+
+def _select(which: Entry, *cases: Entry) -> Entry:
+    if _const(which):
+        return cases[int(which)]
+    if len(cases) == 2 and _const(cases[0]) and _const(cases[1]) and cases[0] == cases[1]:
+        return cases[0]
+    dt = next(c.dtype for c in cases if not _const(c))
+    full = [jnp.broadcast_to(jnp.asarray(_py(c), dt), which.shape) if _const(c) else c for c in cases]
+    return lax.select_n(which, *full)
+
+
+def _compare(np_fn: Callable, jnp_fn: Callable) -> Callable:
+    return lambda a, b: np_fn(a, b) if _const(a) and _const(b) else jnp_fn(_py(a), _py(b))
+
+
+_ELEMENTWISE: dict[str, Callable] = {
+    "add": _add,
+    "add_any": _add,
+    "sub": _sub,
+    "mul": _mul,
+    "div": _div,
+    "neg": _unary(np.negative, jnp.negative),
+    "sin": _unary(np.sin, jnp.sin),
+    "cos": _unary(np.cos, jnp.cos),
+    "exp": _unary(np.exp, jnp.exp),
+    "sqrt": _unary(np.sqrt, jnp.sqrt),
+    "abs": _unary(np.abs, jnp.abs),
+    "max": _compare(np.maximum, jnp.maximum),
+    "min": _compare(np.minimum, jnp.minimum),
+    "eq": _compare(np.equal, jnp.equal),
+    "ne": _compare(np.not_equal, jnp.not_equal),
+    "lt": _compare(np.less, jnp.less),
+    "le": _compare(np.less_equal, jnp.less_equal),
+    "gt": _compare(np.greater, jnp.greater),
+    "ge": _compare(np.greater_equal, jnp.greater_equal),
+    "and": _compare(np.logical_and, jnp.logical_and),
+    "or": _compare(np.logical_or, jnp.logical_or),
+    "not": _unary(np.logical_not, jnp.logical_not),
+    "select_n": _select,
+    "stop_gradient": lambda x: x,
+    "copy": lambda x: x,
+    "copy_p": lambda x: x,
+}
+
+
+def _sum(terms: list[Entry], zero: Entry) -> Entry:
+    """The sum of ``terms`` as a balanced tree of additions (constants folded first)."""
+    consts = [t for t in terms if _const(t)]
+    lanes = [t for t in terms if not _const(t)]
+    c = sum(consts, zero)
+    if c != 0 or not lanes:
+        lanes.append(c)
+    while len(lanes) > 1:
+        lanes = [_add(lanes[i], lanes[i + 1]) if i + 1 < len(lanes) else lanes[i]
+                 for i in range(0, len(lanes), 2)]
+    return lanes[0]
+
+
+# --------------------------------------------------------------------------- whole arrays
+Entries = np.ndarray  # object array of entries, the shape of the variable it holds
+
+
+def _cast(entries: Entries, dtype: np.dtype) -> Entries:
+    """Constants in ``dtype`` (so that folding rounds as the program would), lanes as they are
+    (their dtype follows from the program's own casts)."""
+    out = np.empty(entries.shape, object)
+    for idx, x in np.ndenumerate(entries):
+        out[idx] = np.asarray(x, dtype)[()] if _const(x) else x
+    return out
+
+
+def _from_value(value: Any, dtype: np.dtype | None = None) -> Entries:
+    a = np.asarray(value) if dtype is None else np.asarray(value, dtype)
+    out = np.empty(a.shape, object)
+    for idx in np.ndindex(a.shape):
+        out[idx] = a[idx]
+    return out
+
+
+def _entries(items: list[Entry], shape: tuple[int, ...]) -> Entries:
+    out = np.empty(len(items), object)
+    for i, x in enumerate(items):
+        out[i] = x
+    return out.reshape(shape)
+
+
+def _map(fn: Callable, *arrays: Entries) -> Entries:
+    shape = np.broadcast_shapes(*(a.shape for a in arrays))
+    args = [np.broadcast_to(a, shape) for a in arrays]
+    out = np.empty(shape, object)
+    for idx in np.ndindex(shape):
+        out[idx] = fn(*(a[idx] for a in args))
+    return out
+
+
+def _dot_general(lhs: Entries, rhs: Entries, dimension_numbers, zero: Entry) -> Entries:
+    (lc, rc), (lb, rb) = dimension_numbers
+    lf = [d for d in range(lhs.ndim) if d not in lc and d not in lb]
+    rf = [d for d in range(rhs.ndim) if d not in rc and d not in rb]
+    L = lhs.transpose(list(lb) + lf + list(lc))
+    R = rhs.transpose(list(rb) + rf + list(rc))
+    bshape = L.shape[: len(lb)]
+    lshape, rshape = L.shape[len(lb) : len(lb) + len(lf)], R.shape[len(rb) : len(rb) + len(rf)]
+    K = math.prod(L.shape[len(lb) + len(lf) :])
+    B, M, N = math.prod(bshape), math.prod(lshape), math.prod(rshape)
+    L, R = L.reshape(B, M, K), R.reshape(B, N, K)
+    out = np.empty((B, M, N), object)
+    for b in range(B):
+        for m in range(M):
+            for n in range(N):
+                out[b, m, n] = _sum([_mul(L[b, m, k], R[b, n, k]) for k in range(K)], zero)
+    return out.reshape(bshape + lshape + rshape)
+
+
+def _pad(x: Entries, value: Entry, config) -> Entries:
+    for axis, (lo, hi, interior) in enumerate(config):
+        lo, hi, interior = int(lo), int(hi), int(interior)
+        parts = []
+        for i in range(x.shape[axis]):
+            parts.append(np.take(x, [i], axis))
+            if interior and i + 1 < x.shape[axis]:
+                parts.append(_filled(x, axis, interior, value))
+        y = np.concatenate(parts, axis) if parts else np.take(x, [], axis)
+        if lo < 0:
+            y = np.take(y, range(-lo, y.shape[axis]), axis)
+        elif lo:
+            y = np.concatenate([_filled(y, axis, lo, value), y], axis)
+        if hi < 0:
+            y = np.take(y, range(0, y.shape[axis] + hi), axis)
+        elif hi:
+            y = np.concatenate([y, _filled(y, axis, hi, value)], axis)
+        x = y
+    return x
+
+
+def _filled(like: Entries, axis: int, count: int, value: Entry) -> Entries:
+    shape = list(like.shape)
+    shape[axis] = count
+    out = np.empty(shape, object)
+    out.fill(value)
+    return out
+
+
+def _structural(name: str, params: dict, args: list[Entries], out_aval) -> Entries | None:
+    """Shape-only primitives on entry arrays; None if ``name`` is not one of them."""
+    x = args[0] if args else None
+    if name == "broadcast_in_dim":
+        shape, dims = params["shape"], params["broadcast_dimensions"]
+        expanded = [1] * len(shape)
+        for src, dst in enumerate(dims):
+            expanded[dst] = x.shape[src]
+        return np.broadcast_to(x.reshape(expanded), shape).copy()
+    if name == "reshape":
+        return x.reshape(params["new_sizes"])
+    if name == "squeeze":
+        return np.squeeze(x, axis=tuple(params["dimensions"]))
+    if name == "expand_dims":
+        return np.expand_dims(x, params["dimensions"])
+    if name == "transpose":
+        return x.transpose(params["permutation"])
+    if name == "rev":
+        return np.flip(x, params["dimensions"]).copy()
+    if name == "slice":
+        strides = params["strides"] or (1,) * x.ndim
+        return x[tuple(slice(s, e, k) for s, e, k in
+                       zip(params["start_indices"], params["limit_indices"], strides))]
+    if name == "concatenate":
+        return np.concatenate(args, params["dimension"])
+    if name == "stack":
+        return np.stack(args, params["axis"])
+    if name == "tile":
+        return np.tile(x, params["reps"])
+    if name == "pad":
+        return _pad(x, args[1][()], params["padding_config"])
+    if name == "iota":
+        idx = np.indices(params["shape"])[params["dimension"]]
+        return _from_value(idx, params["dtype"])
+    if name == "dynamic_slice":
+        starts = [args[k][()] for k in range(1, len(args))]
+        if not all(_const(s) for s in starts):
+            raise NotImplementedError("dynamic_slice with state-dependent starts")
+        sizes = params["slice_sizes"]
+        starts = [min(max(int(s), 0), d - z) for s, d, z in zip(starts, x.shape, sizes)]
+        return x[tuple(slice(s, s + z) for s, z in zip(starts, sizes))]
+    if name == "reduce_sum":
+        axes = tuple(params["axes"])
+        zero = np.zeros((), out_aval.dtype)[()]
+        moved = np.moveaxis(x, axes, tuple(range(-len(axes), 0)))
+        flat = moved.reshape(moved.shape[: moved.ndim - len(axes)] + (-1,))
+        out = np.empty(flat.shape[:-1], object)
+        for idx in np.ndindex(out.shape):
+            out[idx] = _sum(list(flat[idx]), zero)
+        return out
+    return None
+
+
+def _call_jaxpr(params: dict):
+    for key in ("jaxpr", "call_jaxpr", "fun_jaxpr"):
+        j = params.get(key)
+        if j is not None:
+            return (j.jaxpr, j.consts) if hasattr(j, "consts") else (j, ())
+    return None
+
+
+def _eval(jaxpr, consts: Sequence[Any], args: Sequence[Entries]) -> list[Entries]:
+    env: dict = {}
+
+    def read(v):
+        if isinstance(v, jcore.Literal):
+            return _from_value(v.val, v.aval.dtype)
+        return env[v]
+
+    for v, c in zip(jaxpr.constvars, consts):
+        env[v] = _from_value(np.asarray(c))
+    for v, a in zip(jaxpr.invars, args):
+        env[v] = a
+    for eqn in jaxpr.eqns:
+        name = eqn.primitive.name
+        ins = [read(v) for v in eqn.invars]
+        sub = _call_jaxpr(eqn.params)
+        if sub is not None and name not in ("scan", "while", "cond"):
+            outs = _eval(sub[0], sub[1], ins)
+        else:
+            outs = [_apply(name, eqn.params, ins, eqn.outvars[0].aval)]
+        for v, o in zip(eqn.outvars, outs):
+            env[v] = _cast(o, v.aval.dtype)
+    return [read(v) for v in jaxpr.outvars]
+
+
+def _apply(name: str, params: dict, ins: list[Entries], out_aval) -> Entries:
+    out = _structural(name, params, ins, out_aval)
+    if out is not None:
+        return out
+    zero = np.zeros((), out_aval.dtype)[()]
+    if name == "dot_general":
+        return _dot_general(ins[0], ins[1], params["dimension_numbers"], zero)
+    if name == "integer_pow":
+        y = params["y"]
+        return _map(lambda x: np.power(x, y) if _const(x) else lax.integer_pow(x, y), ins[0])
+    if name == "convert_element_type":
+        dt = params["new_dtype"]
+        return _map(lambda x: np.asarray(x, dt)[()] if _const(x) else x.astype(dt), ins[0])
+    fn = _ELEMENTWISE.get(name)
+    if fn is None:
+        raise NotImplementedError(f"fused_vmap: the primitive {name!r} has no lane form")
+    return _map(fn, *ins)
+
+
+# ---------------------------------------------------------------------------- programs
+class StateProgram:
+    """The traced program of one state: its jaxpr, constants, and the flat input and output
+    sizes (each input and output flattened to one axis)."""
+
+    def __init__(self, closed, in_shapes, out_tree, out_avals):
+        self.jaxpr, self.consts = closed.jaxpr, closed.consts
+        self.in_shapes = in_shapes
+        self.out_tree = out_tree
+        self.out_avals = out_avals
+
+
+def trace_state_program(fn: Callable, model: Model, structs: Sequence[jax.ShapeDtypeStruct]) -> StateProgram:
+    """``fn(model, *state)`` traced for one state with the model's arrays as constants.
+
+    Raises a TypeError naming ``model`` if its arrays are traced (build it outside jit)."""
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(model)):
+        raise TypeError("model: fused_vmap folds the model's numbers into the program; pass a "
+                        "concrete model (built outside jit), not a traced one")
+    model = model.replace(tree_walk="loop")
+    closed, out_shape = jax.make_jaxpr(lambda *a: fn(model, *a), return_shape=True)(*structs)
+    out_avals, out_tree = jax.tree.flatten(out_shape)
+    return StateProgram(closed, [tuple(s.shape) for s in structs], out_tree, out_avals)
+
+
+def evaluate_lanes(program: StateProgram, lanes: Sequence[Sequence[Entry]]) -> list[list[Entry]]:
+    """The program on lanes: ``lanes[a]`` holds input a's entries (flattened, each a (batch,)
+    lane); returns each output's entries, flattened, constants where they folded."""
+    args = [_entries(list(l), shape) for l, shape in zip(lanes, program.in_shapes)]
+    outs = _eval(program.jaxpr, program.consts, args)
+    return [list(o.reshape(-1)) for o in outs]
+
+
+def count_lane_ops(fn: Callable, model: Model, *structs: jax.ShapeDtypeStruct) -> int:
+    """Elementwise operations on lanes left in ``fn``'s program after folding (one state)."""
+    program = trace_state_program(fn, model, structs)
+    lanes = [[jnp.zeros((1,), s.dtype)] * math.prod(s.shape) for s in structs]
+    jaxpr = jax.make_jaxpr(lambda *ls: evaluate_lanes(program, ls))(*lanes)
+    return len(jaxpr.jaxpr.eqns)
+
+
+# -------------------------------------------------------------------------- the batch map
+def _as_lane(x: Entry, size: int, dtype) -> Array:
+    return jnp.full((size,), _py(x), dtype) if _const(x) else x.astype(dtype)
+
+
+def _run_xla(program: StateProgram, flat_args: list[Array]) -> list[Array]:
+    """Batch-last inputs (k_a, batch) -> batch-last outputs (m_o, batch), one XLA program."""
+    size = flat_args[0].shape[1]
+    outs = evaluate_lanes(program, [list(a) for a in flat_args])
+    return [jnp.stack([_as_lane(x, size, av.dtype) for x in o]) if o else
+            jnp.zeros((0, size), av.dtype) for o, av in zip(outs, program.out_avals)]
+
+
+def _padded_rows(k: int) -> int:
+    return 1 << max(0, (k - 1).bit_length())
+
+
+def _run_pallas(program: StateProgram, flat_args: list[Array], block: int, num_warps: int,
+                interpret: bool) -> list[Array]:
+    """As :func:`_run_xla`, as one Pallas kernel over blocks of ``block`` states: each input and
+    output padded to a power-of-two number of rows, every entry one (block,) row."""
+    from jax.experimental import pallas as pl
+
+    size = flat_args[0].shape[1]
+    nb = -(-size // block)
+    padded = [jnp.pad(a, ((0, _padded_rows(a.shape[0]) - a.shape[0]), (0, nb * block - size)))
+              for a in flat_args]
+    out_rows = [math.prod(av.shape) for av in program.out_avals]
+
+    def kernel(*refs):
+        in_refs, out_refs = refs[: len(padded)], refs[len(padded):]
+        lanes = [[r[i, :] for i in range(k.shape[0])] for r, k in zip(in_refs, flat_args)]
+        outs = evaluate_lanes(program, lanes)
+        for r, o, av in zip(out_refs, outs, program.out_avals):
+            for i, x in enumerate(o):
+                r[i, :] = _as_lane(x, block, av.dtype)
+
+    spec = lambda rows: pl.BlockSpec((rows, block), lambda b: (0, b))
+    compiler_params = None if interpret else _triton_params(num_warps)
+    outs = pl.pallas_call(
+        kernel,
+        grid=(nb,),
+        in_specs=[spec(a.shape[0]) for a in padded],
+        out_specs=[spec(_padded_rows(max(m, 1))) for m in out_rows],
+        out_shape=[jax.ShapeDtypeStruct((_padded_rows(max(m, 1)), nb * block), av.dtype)
+                   for m, av in zip(out_rows, program.out_avals)],
+        interpret=interpret,
+        compiler_params=compiler_params,
+    )(*padded)
+    return [o[:m, :size] for o, m in zip(outs, out_rows)]
+
+
+def _triton_params(num_warps: int):
+    from jax.experimental.pallas import triton as plgpu
+
+    return plgpu.CompilerParams(num_warps=num_warps, num_stages=1)
+
+
+def fused_vmap(
+    fn: Callable[..., Any],
+    model: Model,
+    *,
+    backend: str = "auto",
+    block: int = 128,
+    num_warps: int = 4,
+    interpret: bool = False,
+) -> Callable[..., Any]:
+    """``jax.vmap(lambda *s: fn(model, *s))`` as one elementwise program over the batch.
+
+    ``fn(model, *state)`` is any per-state function of lie_opt (inverse dynamics, the first
+    derivatives, the contracted Hessian, ...) whose program holds elementwise, shape and
+    small-matrix operations with no data-dependent control flow. It is traced once per input
+    shape with the model's numbers folded in (zeros of screws, frames and masks drop out) and
+    evaluated entry by entry on lanes over the batch (docs/batching.md).
+
+    Args:
+      fn: ``fn(model, *state) -> pytree of arrays`` for one state.
+      model: a concrete :class:`lie_opt.Model` (not traced: its numbers become constants).
+      backend: "pallas" (one GPU kernel per ``block`` states, each state's pass in registers),
+        "xla" (one XLA program of elementwise loops), or "auto" (pallas on a GPU, else xla).
+      block: states per Pallas program, a power of two.
+      num_warps: warps per Pallas program.
+      interpret: run the Pallas kernel in JAX's interpreter (for checking it on a CPU).
+    Returns:
+      ``g(*batched_state)``: each argument with a leading batch axis (B, ...); the outputs of
+      ``fn`` with a leading B axis, equal to the vmapped function's up to rounding. Jittable.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+    block = check_count("block", block)
+    if block & (block - 1):
+        raise ValueError(f"block: expected a power of two, got {block}")
+    num_warps = check_count("num_warps", num_warps)
+    if not isinstance(model, Model):
+        raise TypeError(f"model: expected a lie_opt.Model, got {type(model).__name__}")
+
+    @functools.lru_cache(maxsize=None)
+    def program_for(signature):
+        structs = [jax.ShapeDtypeStruct(s, d) for s, d in signature]
+        return trace_state_program(fn, model, structs)
+
+    def batched(*args):
+        args = [jnp.asarray(a) for a in args]
+        if not args:
+            raise ValueError("fused_vmap: expected at least one batched argument")
+        sizes = {a.shape[0] if a.ndim else None for a in args}
+        if len(sizes) != 1 or None in sizes:
+            raise ValueError(f"fused_vmap: every argument needs the same leading batch axis, got "
+                             f"shapes {[a.shape for a in args]}")
+        (size,) = sizes
+        program = program_for(tuple((a.shape[1:], a.dtype) for a in args))
+        flat = [a.reshape(size, -1).T for a in args]
+        use = backend
+        if use == "auto":
+            use = "pallas" if jax.default_backend() == "gpu" else "xla"
+        if use == "pallas":
+            outs = _run_pallas(program, flat, block, num_warps, interpret)
+        else:
+            outs = _run_xla(program, flat)
+        leaves = [o.T.reshape((size,) + tuple(av.shape)) for o, av in zip(outs, program.out_avals)]
+        return jax.tree.unflatten(program.out_tree, leaves)
+
+    return batched

@@ -1,0 +1,134 @@
+"""Tests for lie_opt.fused_vmap (lanes.py): a per-state pass evaluated entry by entry over the
+batch, as one XLA program and as a Pallas kernel (run in JAX's interpreter on the CPU), against
+the vmapped pass and its autodiff twin, on a serial chain with slides, a branched tree and the
+two-link arm; folding; bad arguments."""
+
+import functools
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import lie_opt
+from lie_opt import autodiff as AD
+from lie_opt.models.generators import random_chain_xml
+
+from tolerances import assert_close
+
+MODELS = Path(lie_opt.__file__).parent / "models"
+
+
+@functools.lru_cache(maxsize=None)
+def model(name: str) -> lie_opt.Model:
+    if name == "two_link":
+        return lie_opt.load_mjcf(str(MODELS / "two_link.xml"))
+    if name == "chain4":  # serial, hinges and slides
+        return lie_opt.load_mjcf(random_chain_xml(4, seed=4, prismatic_fraction=0.5))
+    if name == "tree":  # branched: parents (-1, 0, 1, 0), a slide on the second joint
+        rng = np.random.default_rng(3)
+        kinds = ["revolute", "prismatic", "revolute", "revolute"]
+        screws, home, inertias = [], [], []
+        for kind in kinds:
+            a = rng.normal(size=3)
+            a /= np.linalg.norm(a)
+            p = rng.uniform(-0.2, 0.2, size=3)
+            screws.append(np.r_[a, np.cross(p, a)] if kind == "revolute" else np.r_[0, 0, 0, a])
+            T = np.eye(4)
+            T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+            T[:3, 3] = rng.uniform(-0.4, 0.4, size=3)
+            home.append(T)
+            inertias.append(np.asarray(lie_opt.lie.spatial_inertia(
+                rng.uniform(0.5, 2), rng.uniform(-0.1, 0.1, 3), np.diag(rng.uniform(0.02, 0.05, 3)))))
+        return lie_opt.Model.build([-1, 0, 1, 0], kinds, np.array(screws), np.array(home), np.array(inertias))
+    raise KeyError(name)
+
+
+def batch(n: int, count: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    return tuple(jnp.asarray(rng.normal(size=(count, n))) for _ in range(4))
+
+
+def id_pass(m, q, qd, qdd, f):
+    return lie_opt.inverse_dynamics(m, q, qd, qdd, f)
+
+
+def first_pass(m, q, qd, qdd):
+    return lie_opt.inverse_dynamics_derivatives(m, q, qd, qdd)
+
+
+def contracted_pass(m, q, qd, qdd, lam):
+    return lie_opt.inverse_dynamics_contracted_hessian(m, q, qd, qdd, lam)
+
+
+@pytest.mark.parametrize("name", ["chain4", "tree", "two_link"])
+def test_fused_passes_equal_the_vmapped_passes_and_their_autodiff_twins(name):
+    m = model(name)
+    q, qd, qdd, lam = batch(m.n, 5)
+    f = jnp.asarray(np.random.default_rng(1).normal(size=(5, m.n, 6)))  # (B, n, 6) wrenches
+    fused = lambda fn: jax.jit(lie_opt.fused_vmap(fn, m, backend="xla"))
+
+    tau = fused(id_pass)(q, qd, qdd, f)
+    assert tau.shape == (5, m.n)
+    assert_close(tau, jax.vmap(functools.partial(id_pass, m))(q, qd, qdd, f), "lanes_vs_vmap")
+
+    got = fused(first_pass)(q, qd, qdd)
+    ref = jax.vmap(lambda *s: AD.inverse_dynamics_derivatives_autodiff(m, *s))(q, qd, qdd)
+    for g, r in zip(got, ref):
+        assert g.shape == r.shape and g.dtype == r.dtype
+        assert_close(g, r, "analytic_vs_autodiff")
+
+    H = fused(contracted_pass)(q, qd, qdd, lam)
+    assert H.shape == (5, 3 * m.n, 3 * m.n)
+    assert_close(H, jax.vmap(functools.partial(contracted_pass, m))(q, qd, qdd, lam), "lanes_vs_vmap")
+    ref = jax.vmap(lambda *s: AD.inverse_dynamics_contracted_hessian_autodiff(m, *s))(q, qd, qdd, lam)
+    assert_close(H, ref, "analytic_vs_autodiff")
+
+
+@pytest.mark.parametrize("name", ["chain4", "tree"])
+def test_pallas_kernel_in_the_interpreter_equals_the_vmapped_pass(name):
+    # 37 states in blocks of 16: three programs, the last one padded.
+    m = model(name)
+    q, qd, qdd, _ = batch(m.n, 37, seed=2)
+    run = lambda fn: jax.jit(lie_opt.fused_vmap(fn, m, backend="pallas", block=16, interpret=True))
+    id3 = lambda mm, a, b, c: lie_opt.inverse_dynamics(mm, a, b, c)
+    assert_close(run(id3)(q, qd, qdd), jax.vmap(functools.partial(id3, m))(q, qd, qdd), "lanes_vs_vmap")
+    for g, r in zip(run(first_pass)(q, qd, qdd), jax.vmap(functools.partial(first_pass, m))(q, qd, qdd)):
+        assert g.shape == r.shape
+        assert_close(g, r, "lanes_vs_vmap")
+
+
+def test_folding_drops_the_zeros_of_the_screws():
+    # A hinge about z (S = e3) leaves fewer operations than one about a general axis.
+    def arm(axis):
+        return lie_opt.Model.build(
+            [-1], ["revolute"], np.r_[axis, 0, 0, 0][None], np.eye(4)[None],
+            np.asarray(lie_opt.lie.spatial_inertia(1.0, np.array([0.1, 0.0, 0.0]), 0.01 * np.eye(3)))[None])
+
+    s = jax.ShapeDtypeStruct((1,), jnp.float64)
+    id3 = lambda mm, a, b, c: lie_opt.inverse_dynamics(mm, a, b, c)
+    general = np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0)
+    assert lie_opt.count_lane_ops(id3, arm([0.0, 0.0, 1.0]), s, s, s) < lie_opt.count_lane_ops(id3, arm(general), s, s, s)
+
+
+def test_bad_arguments_name_the_argument():
+    m = model("two_link")
+    id3 = lambda mm, a, b, c: lie_opt.inverse_dynamics(mm, a, b, c)
+    with pytest.raises(ValueError, match="backend"):
+        lie_opt.fused_vmap(id3, m, backend="cuda")
+    with pytest.raises(ValueError, match="block"):
+        lie_opt.fused_vmap(id3, m, block=48)
+    with pytest.raises(ValueError, match="num_warps"):
+        lie_opt.fused_vmap(id3, m, num_warps=0)
+    with pytest.raises(TypeError, match="model"):
+        lie_opt.fused_vmap(id3, "two_link")
+    q, qd, qdd, _ = batch(m.n, 3)
+    with pytest.raises(ValueError, match="leading batch axis"):
+        lie_opt.fused_vmap(id3, m)(q, qd, qdd[:2])
+    with pytest.raises(TypeError, match="model"):  # a traced model cannot be folded in
+        jax.jit(lambda mm, *s: lie_opt.fused_vmap(id3, mm)(*s))(m, q, qd, qdd)
+    looped = lambda mm, a: jax.lax.fori_loop(0, 3, lambda i, x: x * a, a)
+    with pytest.raises(NotImplementedError, match="scan.*no lane form"):
+        lie_opt.fused_vmap(looped, m)(q)
