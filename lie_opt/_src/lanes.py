@@ -375,11 +375,22 @@ def evaluate_lanes(program: StateProgram, lanes: Sequence[Sequence[Entry]]) -> l
 
 
 def count_lane_ops(fn: Callable, model: Model, *structs: jax.ShapeDtypeStruct) -> int:
-    """Elementwise operations on lanes left in ``fn``'s program after folding (one state)."""
+    """Elementwise operations on lanes that ``fn``'s program for one state leaves after folding
+    and after dropping those no output depends on (as the compilers do).
+
+    Args:
+      fn, model: as for :func:`fused_vmap`; structs: one ``jax.ShapeDtypeStruct`` per state input.
+    """
     program = trace_state_program(fn, model, structs)
     lanes = [[jnp.zeros((1,), s.dtype)] * math.prod(s.shape) for s in structs]
-    jaxpr = jax.make_jaxpr(lambda *ls: evaluate_lanes(program, ls))(*lanes)
-    return len(jaxpr.jaxpr.eqns)
+    jaxpr = jax.make_jaxpr(lambda *ls: evaluate_lanes(program, ls))(*lanes).jaxpr
+    live = {v for v in jaxpr.outvars if not isinstance(v, jcore.Literal)}
+    count = 0
+    for eqn in reversed(jaxpr.eqns):
+        if any(v in live for v in eqn.outvars):
+            count += 1
+            live.update(v for v in eqn.invars if not isinstance(v, jcore.Literal))
+    return count
 
 
 # -------------------------------------------------------------------------- the batch map
