@@ -132,3 +132,34 @@ def test_bad_arguments_name_the_argument():
     looped = lambda mm, a: jax.lax.fori_loop(0, 3, lambda i, x: x * a, a)
     with pytest.raises(NotImplementedError, match="scan.*no lane form"):
         lie_opt.fused_vmap(looped, m)(q)
+
+
+def _primitive_cases():
+    """Per-state functions of one (6,) float state, each using shape and elementwise primitives
+    as JAX defines them."""
+    def ints(x):
+        k = (10 * x).astype(jnp.int32)
+        return (jax.lax.div(k, jnp.int32(3)) * 3 + (k & 6) - (k | 1) + (k ^ 5) + ~k).astype(x.dtype)
+
+    return {
+        "dot_general with batch and contracting axes": lambda x: jnp.einsum(
+            "bij,bjk->bik", x[:4].reshape(2, 2, 1) * x[2:], x[:4].reshape(2, 1, 2)).sum(0),
+        "reshape with dimensions": lambda x: jax.lax.reshape(x.reshape(2, 3), (6,), dimensions=(1, 0)),
+        "pad, negative and interior": lambda x: jax.lax.pad(x, x[0], ((-1, 2, 1),)),
+        "strided slice and reverse": lambda x: jnp.flip(x[::2]) + x[1::2],
+        "select on a lane with constant cases": lambda x: jnp.where(x > 0, 1.0, 2.0) * x,
+        "three-way select": lambda x: jax.lax.select_n(jnp.clip(x, 0, 2).astype(jnp.int32), x, -x, x * x),
+        "integer division and bit operations": ints,
+        "reduce_sum and broadcast": lambda x: x.reshape(2, 3).sum(0)[None, :] * jnp.ones((2, 1)),
+        "elementwise": lambda x: jnp.sin(x) * jnp.cos(x) + jnp.square(x) - x / (1 + x * x) + x**3,
+    }
+
+
+@pytest.mark.parametrize("case", list(_primitive_cases()))
+def test_each_primitive_lane_form_equals_jax(case):
+    fn = _primitive_cases()[case]
+    x = jnp.asarray(np.random.default_rng(7).normal(size=(9, 6)) * 2)
+    got = jax.jit(lie_opt.fused_vmap(lambda m, s: fn(s), model("two_link"), backend="xla"))(x)
+    ref = jax.vmap(fn)(x)
+    assert got.dtype == ref.dtype
+    assert_close(got, ref, "lanes_vs_vmap")

@@ -9,8 +9,8 @@ ancestor masks and of the home frames), and what is left is straight-line elemen
 lanes, with no batched small matrix products. On a GPU it runs as one Pallas kernel per block
 of states (each state's pass in registers); elsewhere as one XLA program of elementwise loops.
 
-Folding ``0 * x`` to 0 assumes finite values: a NaN or infinity in a state is not carried into
-the outputs that the zero drops.
+Folding ``0 * x`` and ``0 / x`` to 0 assumes finite values: a NaN or infinity in a state is not
+carried into the outputs whose dependence on it was such a product or quotient.
 """
 
 from __future__ import annotations
@@ -81,12 +81,19 @@ def _mul(a: Entry, b: Entry) -> Entry:
 
 
 def _div(a: Entry, b: Entry) -> Entry:
+    """lax.div: true division of floats, division rounded toward zero of integers."""
+    integer = np.issubdtype(np.result_type(a), np.integer) and np.issubdtype(np.result_type(b), np.integer)
     if _const(a) and _const(b):
+        if integer:
+            return np.sign(a) * np.sign(b) * (np.abs(a) // np.abs(b))
         return a / b
     if _const(a) and a == 0:
         return a
     if _const(b) and b == 1:
         return a
+    if integer:
+        dt = (b if _const(a) else a).dtype
+        return lax.div(*(jnp.asarray(x, dt) for x in (a, b)))
     return _py(a) / _py(b)
 
 
@@ -94,14 +101,20 @@ def _unary(np_fn: Callable, jnp_fn: Callable) -> Callable:
     return lambda x: np_fn(x) if _const(x) else jnp_fn(x)
 
 
-def _select(which: Entry, *cases: Entry) -> Entry:
+def _select(which: Entry, *cases: Entry, dtype) -> Entry:
+    """lax.select_n as two-way selects (the form every backend lowers): cases[which]."""
     if _const(which):
         return cases[int(which)]
-    if len(cases) == 2 and _const(cases[0]) and _const(cases[1]) and cases[0] == cases[1]:
+    if all(_const(c) for c in cases) and all(c == cases[0] for c in cases):
         return cases[0]
-    dt = next(c.dtype for c in cases if not _const(c))
-    full = [jnp.broadcast_to(jnp.asarray(_py(c), dt), which.shape) if _const(c) else c for c in cases]
-    return lax.select_n(which, *full)
+    full = [jnp.broadcast_to(jnp.asarray(_py(c), dtype), which.shape) if _const(c) else c.astype(dtype)
+            for c in cases]
+    if which.dtype == bool:
+        return jnp.where(which, full[1], full[0])
+    out = full[0]
+    for k in range(1, len(full)):
+        out = jnp.where(which == k, full[k], out)
+    return out
 
 
 def _compare(np_fn: Callable, jnp_fn: Callable) -> Callable:
@@ -128,13 +141,17 @@ _ELEMENTWISE: dict[str, Callable] = {
     "le": _compare(np.less_equal, jnp.less_equal),
     "gt": _compare(np.greater, jnp.greater),
     "ge": _compare(np.greater_equal, jnp.greater_equal),
-    "and": _compare(np.logical_and, jnp.logical_and),
-    "or": _compare(np.logical_or, jnp.logical_or),
-    "not": _unary(np.logical_not, jnp.logical_not),
-    "select_n": _select,
-    "stop_gradient": lambda x: x,
+    "and": _compare(np.bitwise_and, jnp.bitwise_and),  # logical on bools, bitwise on ints
+    "or": _compare(np.bitwise_or, jnp.bitwise_or),
+    "xor": _compare(np.bitwise_xor, jnp.bitwise_xor),
+    "not": _unary(np.invert, jnp.invert),
+    "square": lambda x: _mul(x, x),
+    "rsqrt": _unary(lambda x: 1 / np.sqrt(x), lax.rsqrt),
+    "tan": _unary(np.tan, jnp.tan),
+    "log": _unary(np.log, jnp.log),
+    "sign": _unary(np.sign, jnp.sign),
+    "pow": _compare(np.power, jnp.power),
     "copy": lambda x: x,
-    "copy_p": lambda x: x,
 }
 
 
@@ -156,11 +173,11 @@ Entries = np.ndarray  # object array of entries, the shape of the variable it ho
 
 
 def _cast(entries: Entries, dtype: np.dtype) -> Entries:
-    """Constants in ``dtype`` (so that folding rounds as the program would), lanes as they are
-    (their dtype follows from the program's own casts)."""
+    """Every entry in the variable's ``dtype``: constants (so that folding rounds as the program
+    would) and lanes."""
     out = np.empty(entries.shape, object)
     for idx, x in np.ndenumerate(entries):
-        out[idx] = np.asarray(x, dtype)[()] if _const(x) else x
+        out[idx] = np.asarray(x, dtype)[()] if _const(x) else (x if x.dtype == dtype else x.astype(dtype))
     return out
 
 
@@ -246,11 +263,10 @@ def _structural(name: str, params: dict, args: list[Entries], out_aval) -> Entri
             expanded[dst] = x.shape[src]
         return np.broadcast_to(x.reshape(expanded), shape).copy()
     if name == "reshape":
-        return x.reshape(params["new_sizes"])
+        dims = params.get("dimensions")
+        return (x if dims is None else x.transpose(dims)).reshape(params["new_sizes"])
     if name == "squeeze":
         return np.squeeze(x, axis=tuple(params["dimensions"]))
-    if name == "expand_dims":
-        return np.expand_dims(x, params["dimensions"])
     if name == "transpose":
         return x.transpose(params["permutation"])
     if name == "rev":
@@ -273,7 +289,7 @@ def _structural(name: str, params: dict, args: list[Entries], out_aval) -> Entri
     if name == "dynamic_slice":
         starts = [args[k][()] for k in range(1, len(args))]
         if not all(_const(s) for s in starts):
-            raise NotImplementedError("dynamic_slice with state-dependent starts")
+            raise NotImplementedError("fused_vmap: dynamic_slice with state-dependent starts has no lane form")
         sizes = params["slice_sizes"]
         starts = [min(max(int(s), 0), d - z) for s, d, z in zip(starts, x.shape, sizes)]
         return x[tuple(slice(s, s + z) for s, z in zip(starts, sizes))]
@@ -327,8 +343,11 @@ def _apply(name: str, params: dict, ins: list[Entries], out_aval) -> Entries:
     if out is not None:
         return out
     zero = np.zeros((), out_aval.dtype)[()]
-    if name == "dot_general":
-        return _dot_general(ins[0], ins[1], params["dimension_numbers"], zero)
+    if name == "dot_general":  # operands in the result's dtype (preferred_element_type)
+        lhs, rhs = (_cast(x, out_aval.dtype) for x in ins[:2])
+        return _dot_general(lhs, rhs, params["dimension_numbers"], zero)
+    if name == "select_n":
+        return _map(functools.partial(_select, dtype=out_aval.dtype), *ins)
     if name == "integer_pow":
         y = params["y"]
         return _map(lambda x: np.power(x, y) if _const(x) else lax.integer_pow(x, y), ins[0])
@@ -381,6 +400,8 @@ def count_lane_ops(fn: Callable, model: Model, *structs: jax.ShapeDtypeStruct) -
     Args:
       fn, model: as for :func:`fused_vmap`; structs: one ``jax.ShapeDtypeStruct`` per state input.
     """
+    if not all(isinstance(s, jax.ShapeDtypeStruct) for s in structs):
+        raise TypeError(f"structs: expected one jax.ShapeDtypeStruct per state input, got {structs!r}")
     program = trace_state_program(fn, model, structs)
     lanes = [[jnp.zeros((1,), s.dtype)] * math.prod(s.shape) for s in structs]
     jaxpr = jax.make_jaxpr(lambda *ls: evaluate_lanes(program, ls))(*lanes).jaxpr
@@ -462,9 +483,10 @@ def fused_vmap(
 ) -> Callable[..., Any]:
     """``jax.vmap(lambda *s: fn(model, *s))`` as one elementwise program over the batch.
 
-    ``fn(model, *state)`` is any per-state function of lie_opt (inverse dynamics, the first
-    derivatives, the contracted Hessian, ...) whose program holds elementwise, shape and
-    small-matrix operations with no data-dependent control flow. It is traced once per input
+    ``fn(model, *state)`` is a per-state function such as lie_opt's inverse dynamics, its first
+    derivatives or the contracted Hessian: a program of elementwise, shape and small-matrix
+    operations without loops, conditionals or factorizations (those raise NotImplementedError
+    naming the primitive; forward dynamics, with its Cholesky factorization, is one). It is traced once per input
     shape with the model's numbers folded in (zeros of screws, frames and masks drop out) and
     evaluated entry by entry on lanes over the batch (docs/batching.md).
 
@@ -486,6 +508,10 @@ def fused_vmap(
     if block & (block - 1):
         raise ValueError(f"block: expected a power of two, got {block}")
     num_warps = check_count("num_warps", num_warps)
+    if num_warps & (num_warps - 1):
+        raise ValueError(f"num_warps: expected a power of two, got {num_warps}")
+    if not callable(fn):
+        raise TypeError(f"fn: expected a function fn(model, *state), got {type(fn).__name__}")
     if not isinstance(model, Model):
         raise TypeError(f"model: expected a lie_opt.Model, got {type(model).__name__}")
 
@@ -495,14 +521,19 @@ def fused_vmap(
         return trace_state_program(fn, model, structs)
 
     def batched(*args):
-        args = [jnp.asarray(a) for a in args]
         if not args:
             raise ValueError("fused_vmap: expected at least one batched argument")
+        try:
+            args = [jnp.asarray(a) for a in args]
+        except TypeError as e:
+            raise TypeError(f"fused_vmap: every argument must be an array with a leading batch axis ({e})") from None
         sizes = {a.shape[0] if a.ndim else None for a in args}
         if len(sizes) != 1 or None in sizes:
             raise ValueError(f"fused_vmap: every argument needs the same leading batch axis, got "
                              f"shapes {[a.shape for a in args]}")
         (size,) = sizes
+        if size == 0:
+            raise ValueError("fused_vmap: the batch is empty (leading axis of size 0)")
         program = program_for(tuple((a.shape[1:], a.dtype) for a in args))
         flat = [a.reshape(size, -1).T for a in args]
         use = backend

@@ -17,8 +17,9 @@ run() {  # limit_s dtype pass block warps -- models...
 }
 for phase in "$@"; do
   case $phase in
-    id) for dt in float64 float32; do run 200 $dt id 128 4 -- random_chain_2 random_chain_7 robot_panda; done ;;
-    first) for dt in float64 float32; do run 280 $dt first 128 4 -- random_chain_2 random_chain_7 robot_panda; done ;;
+    id) for dt in float64 float32; do run 100 $dt id 128 4 -- random_chain_2 random_chain_7 robot_panda; done ;;
+    first64) run 200 float64 first 128 4 -- random_chain_2 random_chain_7 robot_panda ;;
+    first32) run 150 float32 first 128 4 -- random_chain_2 random_chain_7 robot_panda ;;
     contracted) for dt in float64 float32; do run 280 $dt contracted 128 4 -- random_chain_2 random_chain_7; done ;;
     sweep) for bw in "64 2" "128 2" "256 4" "256 8"; do run 150 float64 id $bw -- random_chain_7; done ;;
   esac
