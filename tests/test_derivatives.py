@@ -15,7 +15,6 @@ import mujoco
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
-from scipy.spatial.transform import Rotation
 
 import lie_opt
 from lie_opt import autodiff as AD
@@ -24,6 +23,7 @@ from lie_opt._src.tree import AUTO_SCAN_THRESHOLD
 from lie_opt.models.generators import branched_tree_xml, random_chain_xml
 
 from tolerances import assert_close
+from trees import random_tree
 
 # Compile time dominates on CPU, so every pass is jitted once per model topology and vmapped over
 # a small batch of states (random ones with a tip wrench, and one near q = qd = 0 without);
@@ -36,30 +36,6 @@ MODELS = Path(lie_opt.__file__).parent / "models"
 
 
 # ----------------------------------------------------------------------------- models
-def _small_tree(seed: int = 5) -> lie_opt.Model:
-    """A 5-joint branched tree built directly: parents (-1, 0, 1, 0, 3), hinges with axes off the
-    frame origin (S = (a, p x a)) and a slide, random home frames and rotated inertias."""
-    rng = np.random.default_rng(seed)
-    parents = [-1, 0, 1, 0, 3]
-    kinds = ["revolute", "prismatic", "revolute", "revolute", "revolute"]
-    screws, home, inertias = [], [], []
-    for kind in kinds:
-        a = rng.normal(size=3)
-        a /= np.linalg.norm(a)
-        p = rng.uniform(-0.2, 0.2, size=3)
-        screws.append(np.r_[a, np.cross(p, a)] if kind == "revolute" else np.r_[0, 0, 0, a])
-        T = np.eye(4)
-        T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
-        T[:3, 3] = rng.uniform(-0.4, 0.4, size=3)
-        home.append(T)
-        s = rng.uniform(0.01, 0.1, size=3)
-        R = Rotation.random(random_state=rng).as_matrix()
-        Ic = R @ np.diag([s[1] + s[2], s[0] + s[2], s[0] + s[1]]) @ R.T
-        G = lie_opt.lie.spatial_inertia(rng.uniform(0.5, 2), rng.uniform(-0.1, 0.1, 3), Ic)
-        inertias.append(np.asarray(G))
-    return lie_opt.Model.build(parents, kinds, np.array(screws), np.array(home), np.array(inertias))
-
-
 @functools.lru_cache(maxsize=None)
 def model(name: str) -> lie_opt.Model:
     if name == "two_link":
@@ -68,7 +44,8 @@ def model(name: str) -> lie_opt.Model:
         n = int(name[5:])
         return lie_opt.load_mjcf(random_chain_xml(n, seed=n, prismatic_fraction=0.4))
     if name == "tree5":
-        return _small_tree()
+        # 5 joints, parents (-1, 0, 1, 0, 3), one slide
+        return random_tree([-1, 0, 1, 0, 3], ["revolute", "prismatic", "revolute", "revolute", "revolute"], seed=5)
     if name == "tree13":
         return lie_opt.load_mjcf(branched_tree_xml(seed=1))
     raise KeyError(name)

@@ -10,13 +10,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 import lie_opt
 from lie_opt import autodiff as AD
 from lie_opt.models.generators import random_chain_xml
 
 from tolerances import assert_close
+from trees import random_tree
 
 MODELS = Path(lie_opt.__file__).parent / "models"
 
@@ -28,21 +28,7 @@ def model(name: str) -> lie_opt.Model:
     if name == "chain4":  # serial, hinges and slides
         return lie_opt.load_mjcf(random_chain_xml(4, seed=4, prismatic_fraction=0.5))
     if name == "tree":  # branched: parents (-1, 0, 1, 0), a slide on the second joint
-        rng = np.random.default_rng(3)
-        kinds = ["revolute", "prismatic", "revolute", "revolute"]
-        screws, home, inertias = [], [], []
-        for kind in kinds:
-            a = rng.normal(size=3)
-            a /= np.linalg.norm(a)
-            p = rng.uniform(-0.2, 0.2, size=3)
-            screws.append(np.r_[a, np.cross(p, a)] if kind == "revolute" else np.r_[0, 0, 0, a])
-            T = np.eye(4)
-            T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
-            T[:3, 3] = rng.uniform(-0.4, 0.4, size=3)
-            home.append(T)
-            inertias.append(np.asarray(lie_opt.lie.spatial_inertia(
-                rng.uniform(0.5, 2), rng.uniform(-0.1, 0.1, 3), np.diag(rng.uniform(0.02, 0.05, 3)))))
-        return lie_opt.Model.build([-1, 0, 1, 0], kinds, np.array(screws), np.array(home), np.array(inertias))
+        return random_tree([-1, 0, 1, 0], ["revolute", "prismatic", "revolute", "revolute"], seed=3)
     raise KeyError(name)
 
 
