@@ -18,6 +18,8 @@ run() {  # limit_s dtype pass block warps -- models...
 for phase in "$@"; do
   case $phase in
     id) for dt in float64 float32; do run 100 $dt id 128 4 -- random_chain_2 random_chain_7 robot_panda; done ;;
+    id64) run 90 float64 id 128 4 -- random_chain_2 random_chain_7 robot_panda ;;
+    id32) run 90 float32 id 128 4 -- random_chain_2 random_chain_7 robot_panda ;;
     first64) run 200 float64 first 128 4 -- random_chain_2 random_chain_7 robot_panda ;;
     first32) run 150 float32 first 128 4 -- random_chain_2 random_chain_7 robot_panda ;;
     contracted) for dt in float64 float32; do run 280 $dt contracted 128 4 -- random_chain_2 random_chain_7; done ;;
