@@ -7,7 +7,7 @@ its entries, each entry a constant or a lane of shape (batch,). Products with a 
 or one and sums with a zero vanish at trace time (the zeros of the joint screws, of the
 ancestor masks and of the home frames), and what is left is straight-line elementwise code over
 lanes, with no batched small matrix products. On a GPU it runs as one Pallas kernel per block
-of states (each state's pass in registers); elsewhere as one XLA program of elementwise loops.
+of states (each state's pass in registers), or as one XLA program of elementwise loops.
 
 Folding ``0 * x`` and ``0 / x`` to 0 assumes finite values: a NaN or infinity in a state is not
 carried into the outputs whose dependence on it was such a product or quotient.
@@ -30,7 +30,7 @@ from .model import Model
 
 __all__ = ["fused_vmap", "BACKENDS", "trace_state_program", "evaluate_lanes", "count_lane_ops"]
 
-BACKENDS = ("auto", "xla", "pallas")
+BACKENDS = ("xla", "pallas")
 
 Entry = Any  # a numpy scalar (a constant) or an Array of shape (batch,) (a lane)
 
@@ -476,7 +476,7 @@ def fused_vmap(
     fn: Callable[..., Any],
     model: Model,
     *,
-    backend: str = "auto",
+    backend: str = "xla",
     block: int = 128,
     num_warps: int = 4,
     interpret: bool = False,
@@ -493,8 +493,9 @@ def fused_vmap(
     Args:
       fn: ``fn(model, *state) -> pytree of arrays`` for one state.
       model: a concrete :class:`lie_opt.Model` (not traced: its numbers become constants).
-      backend: "pallas" (one GPU kernel per ``block`` states, each state's pass in registers),
-        "xla" (one XLA program of elementwise loops), or "auto" (pallas on a GPU, else xla).
+      backend: "xla" (one XLA program of elementwise loops, any device) or "pallas" (one
+        Triton kernel per ``block`` states, for GPUs; checked in JAX's interpreter, see
+        docs/batching.md §3).
       block: states per Pallas program, a power of two.
       num_warps: warps per Pallas program.
       interpret: run the Pallas kernel in JAX's interpreter (for checking it on a CPU).
@@ -536,10 +537,7 @@ def fused_vmap(
             raise ValueError("fused_vmap: the batch is empty (leading axis of size 0)")
         program = program_for(tuple((a.shape[1:], a.dtype) for a in args))
         flat = [a.reshape(size, -1).T for a in args]
-        use = backend
-        if use == "auto":
-            use = "pallas" if jax.default_backend() == "gpu" else "xla"
-        if use == "pallas":
+        if backend == "pallas":
             outs = _run_pallas(program, flat, block, num_warps, interpret)
         else:
             outs = _run_xla(program, flat)

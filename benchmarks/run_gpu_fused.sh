@@ -1,7 +1,10 @@
 #!/bin/bash
-# usage: bash run.sh OUTDIR PHASE...   (from the repository root on the device machine)
+# usage: bash benchmarks/run_gpu_fused.sh OUTDIR PHASE...   (from the repository root, on a GPU)
 # Each pass as jit(vmap) and as lie_opt.fused_vmap(..., backend="pallas"), side by side
-# (bench_passes.py --fused pallas), batch 65,536, per model and dtype; each run under a timeout.
+# (bench_passes.py --fused pallas), batch 65,536, on the exported models (no mujoco needed);
+# each run under a timeout, the JSON rows and nvidia-smi's report packed into OUTDIR/res.tgz.
+# PHASE: id (float64 and float32), id64, id32, first64, first32, contracted, mini (a short
+# check: inverse dynamics and the first derivatives in float64 at n = 7), sweep (block and warps).
 set -u
 FINAL=$1; shift; OUT=/tmp/res; mkdir -p $OUT; STORE=benchmarks/results/models
 export PYTHONUNBUFFERED=1
@@ -23,6 +26,7 @@ for phase in "$@"; do
     first64) run 200 float64 first 128 4 -- random_chain_2 random_chain_7 robot_panda ;;
     first32) run 150 float32 first 128 4 -- random_chain_2 random_chain_7 robot_panda ;;
     contracted) for dt in float64 float32; do run 280 $dt contracted 128 4 -- random_chain_2 random_chain_7; done ;;
+    mini) run 70 float64 id 128 4 -- random_chain_7 robot_panda; run 100 float64 first 128 4 -- random_chain_7 ;;
     sweep) for bw in "64 2" "128 2" "256 4" "256 8"; do run 150 float64 id $bw -- random_chain_7; done ;;
   esac
 done
