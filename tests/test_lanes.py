@@ -128,15 +128,15 @@ def _primitive_cases():
         return (jax.lax.div(k, jnp.int32(3)) * 3 + (k & 6) - (k | 1) + (k ^ 5) + ~k).astype(x.dtype)
 
     return {
-        "dot_general with batch and contracting axes": lambda x: jnp.einsum(
+        "dot_general_batch_and_contracting_axes": lambda x: jnp.einsum(
             "bij,bjk->bik", x[:4].reshape(2, 2, 1) * x[2:], x[:4].reshape(2, 1, 2)).sum(0),
-        "reshape with dimensions": lambda x: jax.lax.reshape(x.reshape(2, 3), (6,), dimensions=(1, 0)),
-        "pad, negative and interior": lambda x: jax.lax.pad(x, x[0], ((-1, 2, 1),)),
-        "strided slice and reverse": lambda x: jnp.flip(x[::2]) + x[1::2],
-        "select on a lane with constant cases": lambda x: jnp.where(x > 0, 1.0, 2.0) * x,
-        "three-way select": lambda x: jax.lax.select_n(jnp.clip(x, 0, 2).astype(jnp.int32), x, -x, x * x),
-        "integer division and bit operations": ints,
-        "reduce_sum and broadcast": lambda x: x.reshape(2, 3).sum(0)[None, :] * jnp.ones((2, 1)),
+        "reshape_with_dimensions": lambda x: jax.lax.reshape(x.reshape(2, 3), (6,), dimensions=(1, 0)),
+        "pad_negative_and_interior": lambda x: jax.lax.pad(x, x[0], ((-1, 2, 1),)),
+        "strided_slice_and_reverse": lambda x: jnp.flip(x[::2]) + x[1::2],
+        "select_on_a_lane_with_constant_cases": lambda x: jnp.where(x > 0, 1.0, 2.0) * x,
+        "three_way_select": lambda x: jax.lax.select_n(jnp.clip(x, 0, 2).astype(jnp.int32), x, -x, x * x),
+        "integer_division_and_bit_operations": ints,
+        "reduce_sum_and_broadcast": lambda x: x.reshape(2, 3).sum(0)[None, :] * jnp.ones((2, 1)),
         "elementwise": lambda x: jnp.sin(x) * jnp.cos(x) + jnp.square(x) - x / (1 + x * x) + x**3,
     }
 

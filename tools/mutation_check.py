@@ -360,6 +360,32 @@ MUTATIONS: dict[str, Mutation] = {
         "_dot(Rw - 0.5 * KSd, Sdot)",
         "_dot(Rw - KSd, Sdot)",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
+    # --- lanes (fused_vmap)
+    "lanes_dot_general_reversed_contraction": Mutation(  # pairs entry k with entry K-1-k
+        S + "lanes.py",
+        "_mul(L[b, m, k], R[b, n, k])",
+        "_mul(L[b, m, k], R[b, n, K - 1 - k])",
+        (T + "test_lanes.py",)),
+    "lanes_sub_reversed": Mutation(  # b - a on lanes
+        S + "lanes.py",
+        "    return _py(a) - _py(b)",
+        "    return _py(b) - _py(a)",
+        (T + "test_lanes.py",)),
+    "lanes_select_swapped": Mutation(  # a true predicate picks case 0
+        S + "lanes.py",
+        "jnp.where(which, full[1], full[0])",
+        "jnp.where(which, full[0], full[1])",
+        (T + "test_lanes.py",)),
+    "lanes_pad_interior_dropped": Mutation(  # lax.pad's interior padding ignored
+        S + "lanes.py",
+        "if interior and i + 1 < x.shape[axis]:",
+        "if False:",
+        (T + "test_lanes.py",)),
+    "lanes_pallas_every_program_one_block": Mutation(  # each grid program reads block 0
+        S + "lanes.py",
+        "pl.BlockSpec((rows, block), lambda b: (0, b))",
+        "pl.BlockSpec((rows, block), lambda b: (0, 0))",
+        (T + "test_lanes.py",)),
     "closed_kinematic_curvature_dropped": Mutation(  # closed chains' curvature term K
         S + "closed_derivatives.py",
         "H = t.E.T @ C @ t.E + cross + cross.T + kinematic_curvature(dyn, t, t.D_red.T @ nu, lam)",
