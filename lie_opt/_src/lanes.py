@@ -6,8 +6,9 @@ constants, and evaluates that program one scalar at a time: each array becomes a
 its entries, each entry a constant or a lane of shape (batch,). Products with a constant zero
 or one and sums with a zero vanish at trace time (the zeros of the joint screws, of the
 ancestor masks and of the home frames), and what is left is straight-line elementwise code over
-lanes, with no batched small matrix products. On a GPU it runs as one Pallas kernel per block
-of states (each state's pass in registers), or as one XLA program of elementwise loops.
+lanes, with no batched small matrix products. It runs as one XLA program of elementwise loops,
+or, for GPUs, as one Pallas kernel per block of states (each state's pass in registers as far as
+they fit).
 
 Folding ``0 * x`` and ``0 / x`` to 0 assumes finite values: a NaN or infinity in a state is not
 carried into the outputs whose dependence on it was such a product or quotient.
@@ -486,9 +487,9 @@ def fused_vmap(
     ``fn(model, *state)`` is a per-state function such as lie_opt's inverse dynamics, its first
     derivatives or the contracted Hessian: a program of elementwise, shape and small-matrix
     operations without loops, conditionals or factorizations (those raise NotImplementedError
-    naming the primitive; forward dynamics, with its Cholesky factorization, is one). It is traced once per input
-    shape with the model's numbers folded in (zeros of screws, frames and masks drop out) and
-    evaluated entry by entry on lanes over the batch (docs/batching.md).
+    naming the primitive; forward dynamics, with its Cholesky factorization, is one). It is
+    traced once per input shape with the model's numbers folded in (zeros of screws, frames and
+    masks drop out) and evaluated entry by entry on lanes over the batch (docs/batching.md).
 
     Args:
       fn: ``fn(model, *state) -> pytree of arrays`` for one state.
