@@ -68,6 +68,8 @@ def main(argv=None) -> int:
                     help="which passes to run (default: all but the full tensor, whose memory is "
                          "n (3n)^2 numbers per state)")
     args = ap.parse_args(argv)
+    if args.chunk and args.fused:
+        ap.error("--chunk and --fused: give one (each records its own side-by-side vmap times)")
     jax = common.setup_jax(args.device, args.dtype)
     import jax.numpy as jnp
     import numpy as np

@@ -363,8 +363,8 @@ def _apply(name: str, params: dict, ins: list[Entries], out_aval) -> Entries:
 
 # ---------------------------------------------------------------------------- programs
 class StateProgram:
-    """The traced program of one state: its jaxpr, constants, and the flat input and output
-    sizes (each input and output flattened to one axis)."""
+    """The traced program of one state: its jaxpr and constants, the per-state input shapes, and
+    the outputs' pytree structure and abstract values."""
 
     def __init__(self, closed, in_shapes, out_tree, out_avals):
         self.jaxpr, self.consts = closed.jaxpr, closed.consts
