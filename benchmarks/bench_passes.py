@@ -5,7 +5,7 @@ per state, so that each rate can be set against the device's FLOP and memory-ban
     python benchmarks/bench_passes.py --out FILE.json [--device cpu|gpu] [--dtype float64|float32]
            [--batch 65536] [--models random_chain_2 random_chain_7 ...] [--store benchmarks/results/models]
            [--walk auto|loop|scan] [--chunk K] [--passes id first contracted full] [--cost-only]
-           [--fused xla|pallas] [--block 128] [--num-warps 4]
+           [--fused xla|pallas] [--block 128] [--num-warps 4] [--kernel-ops 1024]
 
 Each pass is jit(vmap(pass)) over ``batch`` random states (|q|, |qd|, |qdd| <= 1); time is the
 median of repeated calls after compilation; FLOPs and bytes come from the compiled program's
@@ -62,6 +62,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fused", choices=("xla", "pallas"), default=None,
                     help="also time each pass as lie_opt.fused_vmap with this backend")
     ap.add_argument("--block", type=int, default=128, help="states per Pallas program (--fused pallas)")
+    ap.add_argument("--kernel-ops", type=int, default=1024,
+                    help="the most lane operations per Pallas kernel (--fused pallas)")
     ap.add_argument("--num-warps", type=int, default=4, help="warps per Pallas program (--fused pallas)")
     ap.add_argument("--cost-only", action="store_true", help="compile and count FLOPs and bytes, no timing")
     ap.add_argument("--passes", nargs="+", choices=PASSES, default=list(PASSES[:3]),
@@ -119,9 +121,10 @@ def main(argv=None) -> int:
                 _print_side_by_side(name, quantity, f"chunks of {args.chunk}", "chunked", row, args.batch)
             if args.fused:
                 g = jax.jit(lie_opt.fused_vmap(pass_fn(quantity), model, backend=args.fused,
-                                               block=args.block, num_warps=args.num_warps))
+                                               block=args.block, num_warps=args.num_warps,
+                                               kernel_ops=args.kernel_ops))
                 ops = lie_opt.count_lane_ops(pass_fn(quantity), model, *[jax.ShapeDtypeStruct((n,), X[0].dtype)] * 4)
-                row.update(fused=args.fused, block=args.block, num_warps=args.num_warps, lane_ops=ops,
+                row.update(fused=args.fused, block=args.block, num_warps=args.num_warps, kernel_ops=args.kernel_ops, lane_ops=ops,
                            **_side_by_side(jax, "fused", g, compiled, X))
                 row["fused_states_per_s"] = args.batch / row["fused_median_s"]
                 _print_side_by_side(name, quantity, f"fused ({args.fused}, {ops} ops)", "fused", row, args.batch)

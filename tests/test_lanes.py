@@ -73,17 +73,36 @@ def test_fused_passes_equal_the_vmapped_passes_and_their_autodiff_twins(name):
     assert_close(H, ref, "analytic_vs_autodiff")
 
 
-@pytest.mark.parametrize("name", ["chain4", "tree"])
-def test_pallas_kernel_in_the_interpreter_equals_the_vmapped_pass(name):
-    # 37 states in blocks of 16: three programs, the last one padded.
+@pytest.mark.parametrize("name,kernel_ops", [("chain4", 1024), ("tree", 1024), ("chain4", 300)])
+def test_pallas_kernel_in_the_interpreter_equals_the_vmapped_pass(name, kernel_ops):
+    # 37 states in blocks of 16: three programs, the last one padded; kernel_ops=300 cuts each
+    # pass into many kernels, whose live values cross the cuts through memory.
     m = model(name)
     q, qd, qdd, _ = batch(m.n, 37, seed=2)
-    run = lambda fn: jax.jit(lie_opt.fused_vmap(fn, m, backend="pallas", block=16, interpret=True))
+    run = lambda fn: jax.jit(lie_opt.fused_vmap(fn, m, backend="pallas", block=16, kernel_ops=kernel_ops,
+                                                interpret=True))
     id3 = lambda mm, a, b, c: lie_opt.inverse_dynamics(mm, a, b, c)
     assert_close(run(id3)(q, qd, qdd), jax.vmap(functools.partial(id3, m))(q, qd, qdd), "lanes_vs_vmap")
     for g, r in zip(run(first_pass)(q, qd, qdd), jax.vmap(functools.partial(first_pass, m))(q, qd, qdd)):
         assert g.shape == r.shape
         assert_close(g, r, "lanes_vs_vmap")
+
+
+def test_pallas_cuts_carry_booleans_integers_and_inputs():
+    # One operation per kernel: a comparison's booleans, integers and floats each cross a cut;
+    # one output is an input passed through, one a constant.
+    def fn(mm, q):
+        pos = q > 0.5
+        k = jnp.where(pos, 3, -2) * 7
+        return jnp.where(pos, jnp.sin(q), q * q) + k, k, q, jnp.ones(2)
+
+    m = model("two_link")
+    (q,) = batch(2, 21)[:1]
+    got = jax.jit(lie_opt.fused_vmap(fn, m, backend="pallas", block=8, kernel_ops=1, interpret=True))(q)
+    ref = jax.vmap(functools.partial(fn, m))(q)
+    for g, r in zip(got, ref):
+        assert g.dtype == r.dtype and g.shape == r.shape
+        np.testing.assert_array_equal(g, r)
 
 
 def test_folding_drops_the_zeros_of_the_screws():
@@ -108,6 +127,8 @@ def test_bad_arguments_name_the_argument():
         lie_opt.fused_vmap(id3, m, block=48)
     with pytest.raises(ValueError, match="num_warps"):
         lie_opt.fused_vmap(id3, m, num_warps=0)
+    with pytest.raises(ValueError, match="kernel_ops"):
+        lie_opt.fused_vmap(id3, m, kernel_ops=0)
     with pytest.raises(TypeError, match="model"):
         lie_opt.fused_vmap(id3, "two_link")
     q, qd, qdd, _ = batch(m.n, 3)

@@ -386,6 +386,12 @@ MUTATIONS: dict[str, Mutation] = {
         "pl.BlockSpec((rows, block), lambda b: (0, b))",
         "pl.BlockSpec((rows, block), lambda b: (0, 0))",
         (T + "test_lanes.py",)),
+    "lanes_pallas_cut_rows_reversed": Mutation(  # a piece's rows read back in reverse order
+        S + "lanes.py",
+        "home.update({v: ((\"piece\", p, d), r) for d, vs in ex.items() for r, v in enumerate(vs)})",
+        "home.update({v: ((\"piece\", p, d), len(vs) - 1 - r) for d, vs in ex.items() for r, v in enumerate(vs)})",
+        (T + "test_lanes.py::test_pallas_cuts_carry_booleans_integers_and_inputs",
+         T + "test_lanes.py::test_pallas_kernel_in_the_interpreter_equals_the_vmapped_pass")),
     "closed_kinematic_curvature_dropped": Mutation(  # closed chains' curvature term K
         S + "closed_derivatives.py",
         "H = t.E.T @ C @ t.E + cross + cross.T + kinematic_curvature(dyn, t, t.D_red.T @ nu, lam)",

@@ -404,15 +404,42 @@ def count_lane_ops(fn: Callable, model: Model, *structs: jax.ShapeDtypeStruct) -
     if not all(isinstance(s, jax.ShapeDtypeStruct) for s in structs):
         raise TypeError(f"structs: expected one jax.ShapeDtypeStruct per state input, got {structs!r}")
     program = trace_state_program(fn, model, structs)
-    lanes = [[jnp.zeros((1,), s.dtype)] * math.prod(s.shape) for s in structs]
-    jaxpr = jax.make_jaxpr(lambda *ls: evaluate_lanes(program, ls))(*lanes).jaxpr
+    lane_program = _lane_program(program, [s.dtype for s in structs], 1)
+    return len(lane_program.eqns)
+
+
+class _LaneProgram:
+    """The program on lanes of one block as a flat list of elementwise equations: ``invars`` per
+    input entry (input by input), ``eqns`` those some output depends on, in order, and
+    ``outputs`` per output the entries, each a jaxpr variable or a constant."""
+
+    def __init__(self, invars, eqns, outputs):
+        self.invars, self.eqns, self.outputs = invars, eqns, outputs
+
+
+def _lane_program(program: StateProgram, dtypes: Sequence[Any], block: int) -> _LaneProgram:
+    """Traces :func:`evaluate_lanes` on (block,) lanes and drops the equations no output needs."""
+    sizes = [math.prod(s) for s in program.in_shapes]
+    found: list[list[Entry]] = []
+
+    def lanes_only(*ls):
+        found.extend(evaluate_lanes(program, ls))
+        return [x for o in found for x in o if not _const(x)]
+
+    closed = jax.make_jaxpr(lanes_only)(*[[jax.ShapeDtypeStruct((block,), d)] * k
+                                          for d, k in zip(dtypes, sizes)])
+    jaxpr = closed.jaxpr
+    if jaxpr.constvars:
+        raise NotImplementedError("fused_vmap: the lane program captured array constants")
+    it = iter(jaxpr.outvars)
+    outputs = [[x if _const(x) else next(it) for x in o] for o in found]
     live = {v for v in jaxpr.outvars if not isinstance(v, jcore.Literal)}
-    count = 0
+    eqns = []
     for eqn in reversed(jaxpr.eqns):
         if any(v in live for v in eqn.outvars):
-            count += 1
+            eqns.append(eqn)
             live.update(v for v in eqn.invars if not isinstance(v, jcore.Literal))
-    return count
+    return _LaneProgram(jaxpr.invars, eqns[::-1], outputs)
 
 
 # -------------------------------------------------------------------------- the batch map
@@ -433,38 +460,84 @@ def _padded_rows(k: int) -> int:
 
 
 def _run_pallas(program: StateProgram, flat_args: list[Array], block: int, num_warps: int,
-                interpret: bool) -> list[Array]:
-    """As :func:`_run_xla`, as one Pallas kernel over blocks of ``block`` states: each input and
-    output padded to a power-of-two number of rows, every entry one (block,) row."""
+                kernel_ops: int, interpret: bool) -> list[Array]:
+    """As :func:`_run_xla`, as Pallas kernels over blocks of ``block`` states: the lane program
+    cut into consecutive pieces of at most ``kernel_ops`` operations, one kernel each, the
+    values a later piece or the outputs need written as (block,) rows of the piece's outputs
+    (one per dtype), padded to a power-of-two number of rows (docs/batching.md §3)."""
     from jax.experimental import pallas as pl
 
     size = flat_args[0].shape[1]
     nb = -(-size // block)
-    padded = [jnp.pad(a, ((0, _padded_rows(a.shape[0]) - a.shape[0]), (0, nb * block - size)))
-              for a in flat_args]
-    out_rows = [math.prod(av.shape) for av in program.out_avals]
+    lp = _lane_program(program, [a.dtype for a in flat_args], block)
+    pieces = [lp.eqns[i:i + kernel_ops] for i in range(0, len(lp.eqns), kernel_ops)]
+    # where each variable lives: (source, row), the source ("in", input) or ("piece", piece, dtype)
+    home: dict = {}
+    k = 0
+    for a, arg in enumerate(flat_args):
+        for r in range(arg.shape[0]):
+            home[lp.invars[k]] = (("in", a), r)
+            k += 1
+    later = {v for o in lp.outputs for v in o if not _const(v)}
+    exports = []
+    for p in reversed(range(len(pieces))):
+        defined = [v for e in pieces[p] for v in e.outvars]
+        exports.append([v for v in defined if v in later])
+        later.update(v for e in pieces[p] for v in e.invars if not isinstance(v, jcore.Literal))
+    exports = exports[::-1]
+    stored = lambda v: np.dtype(np.int32) if v.aval.dtype == np.bool_ else v.aval.dtype  # no bool rows
+    exports = [{d: [v for v in ex if stored(v) == d] for d in dict.fromkeys(map(stored, ex))}
+               for ex in exports]
+    for p, ex in enumerate(exports):
+        home.update({v: (("piece", p, d), r) for d, vs in ex.items() for r, v in enumerate(vs)})
 
-    def kernel(*refs):
-        in_refs, out_refs = refs[: len(padded)], refs[len(padded):]
-        lanes = [[r[i, :] for i in range(k.shape[0])] for r, k in zip(in_refs, flat_args)]
-        outs = evaluate_lanes(program, lanes)
-        for r, o, av in zip(out_refs, outs, program.out_avals):
-            for i, x in enumerate(o):
-                r[i, :] = _as_lane(x, block, av.dtype)
-
+    pad = lambda x: jnp.pad(x, ((0, _padded_rows(max(x.shape[0], 1)) - x.shape[0]), (0, nb * block - size)))
+    sources = {("in", a): pad(arg) for a, arg in enumerate(flat_args)}
     spec = lambda rows: pl.BlockSpec((rows, block), lambda b: (0, b))
     compiler_params = None if interpret else _triton_params(num_warps)
-    outs = pl.pallas_call(
-        kernel,
-        grid=(nb,),
-        in_specs=[spec(a.shape[0]) for a in padded],
-        out_specs=[spec(_padded_rows(max(m, 1))) for m in out_rows],
-        out_shape=[jax.ShapeDtypeStruct((_padded_rows(max(m, 1)), nb * block), av.dtype)
-                   for m, av in zip(out_rows, program.out_avals)],
-        interpret=interpret,
-        compiler_params=compiler_params,
-    )(*padded)
-    return [o[:m, :size] for o, m in zip(outs, out_rows)]
+    for p, (eqns, ex) in enumerate(zip(pieces, exports)):
+        own = {v for e in eqns for v in e.outvars}
+        needs = list(dict.fromkeys(home[v][0] for e in eqns for v in e.invars
+                                   if not isinstance(v, jcore.Literal) and v not in own))
+        args = [sources[key] for key in needs]
+
+        def kernel(*refs, eqns=eqns, ex=ex, needs=needs):
+            slot = dict(zip(needs, refs))
+            env: dict = {}
+
+            def read(v):
+                if isinstance(v, jcore.Literal):
+                    return v.val
+                if v not in env:
+                    key, r = home[v]
+                    env[v] = slot[key][r, :].astype(v.aval.dtype)
+                return env[v]
+
+            for e in eqns:
+                outs = e.primitive.bind(*[read(v) for v in e.invars], **e.params)
+                for v, o in zip(e.outvars, outs if e.primitive.multiple_results else [outs]):
+                    env[v] = o
+            for out, vs in zip(refs[len(needs):], ex.values()):
+                for r, v in enumerate(vs):
+                    out[r, :] = env[v].astype(out.dtype)
+
+        shapes = [(_padded_rows(len(vs)), d) for d, vs in ex.items()]
+        results = pl.pallas_call(
+            kernel, grid=(nb,), in_specs=[spec(a.shape[0]) for a in args],
+            out_specs=[spec(r) for r, _ in shapes],
+            out_shape=[jax.ShapeDtypeStruct((r, nb * block), d) for r, d in shapes],
+            interpret=interpret, compiler_params=compiler_params,
+        )(*args)
+        sources.update({("piece", p, d): x for d, x in zip(ex, results)})
+
+    def row(x, dtype):
+        if _const(x):
+            return jnp.full((size,), _py(x), dtype)
+        key, r = home[x]
+        return sources[key][r, :size].astype(dtype)
+
+    return [jnp.stack([row(x, av.dtype) for x in o]) if o else jnp.zeros((0, size), av.dtype)
+            for o, av in zip(lp.outputs, program.out_avals)]
 
 
 def _triton_params(num_warps: int):
@@ -480,6 +553,7 @@ def fused_vmap(
     backend: str = "xla",
     block: int = 128,
     num_warps: int = 4,
+    kernel_ops: int = 1024,
     interpret: bool = False,
 ) -> Callable[..., Any]:
     """``jax.vmap(lambda *s: fn(model, *s))`` as one elementwise program over the batch.
@@ -499,6 +573,9 @@ def fused_vmap(
         docs/batching.md §3).
       block: states per Pallas program, a power of two.
       num_warps: warps per Pallas program.
+      kernel_ops: the most lane operations per Pallas kernel: a longer program runs as several
+        kernels in sequence, the values that cross a cut passing through memory (a Triton
+        kernel's compile time grows faster than its length).
       interpret: run the Pallas kernel in JAX's interpreter (for checking it on a CPU).
     Returns:
       ``g(*batched_state)``: each argument with a leading batch axis (B, ...); the outputs of
@@ -510,6 +587,7 @@ def fused_vmap(
     if block & (block - 1):
         raise ValueError(f"block: expected a power of two, got {block}")
     num_warps = check_count("num_warps", num_warps)
+    kernel_ops = check_count("kernel_ops", kernel_ops)
     if num_warps & (num_warps - 1):
         raise ValueError(f"num_warps: expected a power of two, got {num_warps}")
     if not callable(fn):
@@ -539,7 +617,7 @@ def fused_vmap(
         program = program_for(tuple((a.shape[1:], a.dtype) for a in args))
         flat = [a.reshape(size, -1).T for a in args]
         if backend == "pallas":
-            outs = _run_pallas(program, flat, block, num_warps, interpret)
+            outs = _run_pallas(program, flat, block, num_warps, kernel_ops, interpret)
         else:
             outs = _run_xla(program, flat)
         leaves = [o.T.reshape((size,) + tuple(av.shape)) for o, av in zip(outs, program.out_avals)]
