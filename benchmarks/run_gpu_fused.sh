@@ -5,7 +5,7 @@
 # each run under a timeout, the JSON rows and nvidia-smi's report packed into OUTDIR/res.tgz.
 # PHASE: id (float64 and float32), id64, id32, first64, first32, contracted (float64 and float32),
 # contracted64, mini (a short check: inverse dynamics and the first derivatives in float64 at
-# n = 7), sweep (block and warps), cuts (kernel_ops: one kernel against pieces).
+# n = 7), sweep (block and warps), sweep2 (two of them), cuts (kernel_ops: one kernel against pieces).
 set -u
 FINAL=$1; shift; OUT=/tmp/res; mkdir -p $OUT; STORE=benchmarks/results/models
 export PYTHONUNBUFFERED=1
@@ -30,6 +30,7 @@ for phase in "$@"; do
     contracted64) run 150 float64 contracted 128 4 1024 -- random_chain_7 ;;
     mini) run 70 float64 id 128 4 1024 -- random_chain_7 robot_panda; run 100 float64 first 128 4 1024 -- random_chain_7 ;;
     sweep) for bw in "64 2" "128 2" "256 4" "256 8"; do run 100 float64 id $bw 1024 -- random_chain_7; done ;;
+    sweep2) for bw in "64 2" "256 4"; do run 60 float64 id $bw 1024 -- random_chain_7; done ;;
     cuts) for ko in 512 2048 4096; do run 150 float64 first 128 4 $ko -- random_chain_7; done ;;
   esac
 done
