@@ -24,7 +24,7 @@ outputs relative to the largest output. On a CPU, chunks small enough for the ca
 operation's intermediates there instead of in memory.
 
 ``--fused BACKEND``: each pass also as ``lie_opt.fused_vmap(pass, model, backend=BACKEND)`` (the
-per-state program evaluated entry by entry over the batch: one Pallas kernel on a GPU, or one XLA
+per-state program evaluated entry by entry over the batch: Pallas kernels on a GPU, or one XLA
 program of elementwise loops), timed side by side with the vmap in the same way, with its compile
 time, the number of elementwise operations per state left after folding (``lane_ops``) and the
 outputs' largest difference relative to the largest output.

@@ -105,6 +105,23 @@ def test_pallas_cuts_carry_booleans_integers_and_inputs():
         np.testing.assert_array_equal(g, r)
 
 
+def test_auto_backend_is_pallas_on_gpus_and_xla_elsewhere(monkeypatch):
+    from lie_opt._src import lanes
+
+    m = model("two_link")
+    q, qd, qdd, _ = batch(m.n, 5)
+    id3 = lambda mm, a, b, c: lie_opt.inverse_dynamics(mm, a, b, c)
+    ref = jax.vmap(functools.partial(id3, m))(q, qd, qdd)
+    kernels = []
+    run_pallas = lanes._run_pallas
+    monkeypatch.setattr(lanes, "_run_pallas", lambda *a: kernels.append(1) or run_pallas(*a))
+    assert_close(lie_opt.fused_vmap(id3, m, interpret=True)(q, qd, qdd), ref, "lanes_vs_vmap")
+    assert kernels == []  # a CPU: the XLA program
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert_close(lie_opt.fused_vmap(id3, m, block=8, interpret=True)(q, qd, qdd), ref, "lanes_vs_vmap")
+    assert kernels == [1]
+
+
 def test_folding_drops_the_zeros_of_the_screws():
     # A hinge about z (S = e3) leaves fewer operations than one about a general axis.
     def arm(axis):

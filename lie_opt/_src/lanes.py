@@ -7,8 +7,8 @@ its entries, each entry a constant or a lane of shape (batch,). Products with a 
 or one and sums with a zero vanish at trace time (the zeros of the joint screws, of the
 ancestor masks and of the home frames), and what is left is straight-line elementwise code over
 lanes, with no batched small matrix products. It runs as one XLA program of elementwise loops,
-or, for GPUs, as one Pallas kernel per block of states (each state's pass in registers as far as
-they fit).
+or, for GPUs, as Pallas kernels over blocks of states (each state's pass in registers as far as
+they fit, a long pass cut into several kernels).
 
 Folding ``0 * x`` and ``0 / x`` to 0 assumes finite values: a NaN or infinity in a state is not
 carried into the outputs whose dependence on it was such a product or quotient.
@@ -31,7 +31,7 @@ from .model import Model
 
 __all__ = ["fused_vmap", "BACKENDS", "trace_state_program", "evaluate_lanes", "count_lane_ops"]
 
-BACKENDS = ("xla", "pallas")
+BACKENDS = ("auto", "xla", "pallas")
 
 Entry = Any  # a numpy scalar (a constant) or an Array of shape (batch,) (a lane)
 
@@ -550,7 +550,7 @@ def fused_vmap(
     fn: Callable[..., Any],
     model: Model,
     *,
-    backend: str = "xla",
+    backend: str = "auto",
     block: int = 128,
     num_warps: int = 4,
     kernel_ops: int = 1024,
@@ -568,14 +568,14 @@ def fused_vmap(
     Args:
       fn: ``fn(model, *state) -> pytree of arrays`` for one state.
       model: a concrete :class:`lie_opt.Model` (not traced: its numbers become constants).
-      backend: "xla" (one XLA program of elementwise loops, any device) or "pallas" (one
-        Triton kernel per ``block`` states, for GPUs; checked in JAX's interpreter, see
-        docs/batching.md §3).
+      backend: "xla" (one XLA program of elementwise loops, any device), "pallas" (Triton
+        kernels over blocks of ``block`` states, for GPUs) or "auto" ("pallas" where JAX's
+        default backend is a GPU, else "xla"; docs/batching.md §3).
       block: states per Pallas program, a power of two.
       num_warps: warps per Pallas program.
       kernel_ops: the most lane operations per Pallas kernel: a longer program runs as several
-        kernels in sequence, the values that cross a cut passing through memory (a Triton
-        kernel's compile time grows faster than its length).
+        kernels in sequence, the values that cross a cut passing through memory (one Triton
+        kernel's compile time grows faster than its length; docs/batching.md §3).
       interpret: run the Pallas kernel in JAX's interpreter (for checking it on a CPU).
     Returns:
       ``g(*batched_state)``: each argument with a leading batch axis (B, ...); the outputs of
@@ -616,7 +616,7 @@ def fused_vmap(
             raise ValueError("fused_vmap: the batch is empty (leading axis of size 0)")
         program = program_for(tuple((a.shape[1:], a.dtype) for a in args))
         flat = [a.reshape(size, -1).T for a in args]
-        if backend == "pallas":
+        if backend == "pallas" or (backend == "auto" and jax.default_backend() == "gpu"):
             outs = _run_pallas(program, flat, block, num_warps, kernel_ops, interpret)
         else:
             outs = _run_xla(program, flat)
