@@ -90,22 +90,23 @@ def test_pallas_kernel_in_the_interpreter_equals_the_vmapped_pass(name, kernel_o
 
 def test_pallas_cuts_carry_booleans_integers_and_inputs():
     # One operation per kernel: a comparison's booleans, integers and floats each cross a cut;
-    # one output is an input passed through, one a constant.
-    def fn(mm, q):
-        pos = q > 0.5
+    # one input is boolean, one output an input passed through, one a constant.
+    def fn(mm, q, on):
+        pos = (q > 0.5) & on
         k = jnp.where(pos, 3, -2) * 7
-        return jnp.where(pos, jnp.sin(q), q * q) + k, k, q, jnp.ones(2)
+        return jnp.where(pos, jnp.sin(q), q * q) + k, k, q, jnp.ones(2), pos
 
     m = model("two_link")
     (q,) = batch(2, 21)[:1]
-    got = jax.jit(lie_opt.fused_vmap(fn, m, backend="pallas", block=8, kernel_ops=1, interpret=True))(q)
-    ref = jax.vmap(functools.partial(fn, m))(q)
+    on = jnp.asarray(np.random.default_rng(5).random((21, 2)) < 0.7)  # a boolean input
+    got = jax.jit(lie_opt.fused_vmap(fn, m, backend="pallas", block=8, kernel_ops=1, interpret=True))(q, on)
+    ref = jax.vmap(functools.partial(fn, m))(q, on)
     for g, r in zip(got, ref):
         assert g.dtype == r.dtype and g.shape == r.shape
         np.testing.assert_array_equal(g, r)
 
 
-def test_auto_backend_is_pallas_on_gpus_and_xla_elsewhere(monkeypatch):
+def test_auto_backend_is_pallas_where_the_arguments_live_on_a_gpu(monkeypatch):
     from lie_opt._src import lanes
 
     m = model("two_link")
@@ -115,11 +116,14 @@ def test_auto_backend_is_pallas_on_gpus_and_xla_elsewhere(monkeypatch):
     kernels = []
     run_pallas = lanes._run_pallas
     monkeypatch.setattr(lanes, "_run_pallas", lambda *a: kernels.append(1) or run_pallas(*a))
-    assert_close(lie_opt.fused_vmap(id3, m, interpret=True)(q, qd, qdd), ref, "lanes_vs_vmap")
+    fused = lie_opt.fused_vmap(id3, m, block=8, interpret=True)
+    assert_close(jax.jit(fused)(q, qd, qdd), ref, "lanes_vs_vmap")
     assert kernels == []  # a CPU: the XLA program
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    assert_close(lie_opt.fused_vmap(id3, m, block=8, interpret=True)(q, qd, qdd), ref, "lanes_vs_vmap")
-    assert kernels == [1]
+    assert_close(fused(q, qd, qdd), ref, "lanes_vs_vmap")
+    assert kernels == []  # the arrays live on the CPU
+    assert_close(jax.jit(lambda *s: fused(*s))(q, qd, qdd), ref, "lanes_vs_vmap")  # traced anew
+    assert kernels == [1]  # traced: the default backend, here a GPU
 
 
 def test_folding_drops_the_zeros_of_the_screws():

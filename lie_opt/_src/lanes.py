@@ -459,17 +459,17 @@ def _padded_rows(k: int) -> int:
     return 1 << max(0, (k - 1).bit_length())
 
 
-def _run_pallas(program: StateProgram, flat_args: list[Array], block: int, num_warps: int,
-                kernel_ops: int, interpret: bool) -> list[Array]:
+def _run_pallas(program: StateProgram, lp: _LaneProgram, flat_args: list[Array], block: int,
+                num_warps: int, kernel_ops: int, interpret: bool) -> list[Array]:
     """As :func:`_run_xla`, as Pallas kernels over blocks of ``block`` states: the lane program
     cut into consecutive pieces of at most ``kernel_ops`` operations, one kernel each, the
     values a later piece or the outputs need written as (block,) rows of the piece's outputs
-    (one per dtype), padded to a power-of-two number of rows (docs/batching.md §3)."""
+    (one per dtype; booleans, there and in the inputs, as int32), padded to a power-of-two
+    number of rows (docs/batching.md §3). ``lp``: the program on lanes of one block."""
     from jax.experimental import pallas as pl
 
     size = flat_args[0].shape[1]
     nb = -(-size // block)
-    lp = _lane_program(program, [a.dtype for a in flat_args], block)
     pieces = [lp.eqns[i:i + kernel_ops] for i in range(0, len(lp.eqns), kernel_ops)]
     # where each variable lives: (source, row), the source ("in", input) or ("piece", piece, dtype)
     home: dict = {}
@@ -492,7 +492,8 @@ def _run_pallas(program: StateProgram, flat_args: list[Array], block: int, num_w
         home.update({v: (("piece", p, d), r) for d, vs in ex.items() for r, v in enumerate(vs)})
 
     pad = lambda x: jnp.pad(x, ((0, _padded_rows(max(x.shape[0], 1)) - x.shape[0]), (0, nb * block - size)))
-    sources = {("in", a): pad(arg) for a, arg in enumerate(flat_args)}
+    sources = {("in", a): pad(arg.astype(np.int32) if arg.dtype == np.bool_ else arg)
+               for a, arg in enumerate(flat_args)}
     spec = lambda rows: pl.BlockSpec((rows, block), lambda b: (0, b))
     compiler_params = None if interpret else _triton_params(num_warps)
     for p, (eqns, ex) in enumerate(zip(pieces, exports)):
@@ -540,6 +541,18 @@ def _run_pallas(program: StateProgram, flat_args: list[Array], block: int, num_w
             for o, av in zip(lp.outputs, program.out_avals)]
 
 
+def _platform(args: Sequence[Array]) -> str:
+    """The platform the arguments live on: a concrete array's device, else JAX's default device
+    (``jax.default_device``), else its default backend (under jit, where arguments are traced)."""
+    for a in args:
+        if not isinstance(a, jax.core.Tracer) and hasattr(a, "devices"):
+            return next(iter(a.devices())).platform
+    device = jax.config.jax_default_device
+    if device is not None:
+        return device if isinstance(device, str) else device.platform
+    return jax.default_backend()
+
+
 def _triton_params(num_warps: int):
     from jax.experimental.pallas import triton as plgpu
 
@@ -570,7 +583,7 @@ def fused_vmap(
       model: a concrete :class:`lie_opt.Model` (not traced: its numbers become constants).
       backend: "xla" (one XLA program of elementwise loops, any device), "pallas" (Triton
         kernels over blocks of ``block`` states, for GPUs) or "auto" ("pallas" where JAX's
-        default backend is a GPU, else "xla"; docs/batching.md §3).
+        arguments live on a GPU, else "xla"; docs/batching.md §3).
       block: states per Pallas program, a power of two.
       num_warps: warps per Pallas program.
       kernel_ops: the most lane operations per Pallas kernel: a longer program runs as several
@@ -600,6 +613,10 @@ def fused_vmap(
         structs = [jax.ShapeDtypeStruct(s, d) for s, d in signature]
         return trace_state_program(fn, model, structs)
 
+    @functools.lru_cache(maxsize=None)
+    def lanes_for(signature):
+        return _lane_program(program_for(signature), [d for _, d in signature], block)
+
     def batched(*args):
         if not args:
             raise ValueError("fused_vmap: expected at least one batched argument")
@@ -614,10 +631,12 @@ def fused_vmap(
         (size,) = sizes
         if size == 0:
             raise ValueError("fused_vmap: the batch is empty (leading axis of size 0)")
-        program = program_for(tuple((a.shape[1:], a.dtype) for a in args))
+        signature = tuple((a.shape[1:], a.dtype) for a in args)
+        program = program_for(signature)
         flat = [a.reshape(size, -1).T for a in args]
-        if backend == "pallas" or (backend == "auto" and jax.default_backend() == "gpu"):
-            outs = _run_pallas(program, flat, block, num_warps, kernel_ops, interpret)
+        if backend == "pallas" or (backend == "auto" and _platform(args) == "gpu"):
+            outs = _run_pallas(program, lanes_for(signature), flat, block, num_warps, kernel_ops,
+                               interpret)
         else:
             outs = _run_xla(program, flat)
         leaves = [o.T.reshape((size,) + tuple(av.shape)) for o, av in zip(outs, program.out_avals)]
