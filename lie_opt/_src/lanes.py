@@ -582,7 +582,7 @@ def fused_vmap(
       fn: ``fn(model, *state) -> pytree of arrays`` for one state.
       model: a concrete :class:`lie_opt.Model` (not traced: its numbers become constants).
       backend: "xla" (one XLA program of elementwise loops, any device), "pallas" (Triton
-        kernels over blocks of ``block`` states, for GPUs) or "auto" ("pallas" where JAX's
+        kernels over blocks of ``block`` states, for GPUs) or "auto" ("pallas" where the
         arguments live on a GPU, else "xla"; docs/batching.md §3).
       block: states per Pallas program, a power of two.
       num_warps: warps per Pallas program.
