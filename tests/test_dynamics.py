@@ -506,7 +506,7 @@ def test_vmapped_jit_over_1024_states_matches_loop_and_mujoco():
     assert_close(tau, ref, "id_vs_mujoco", "1024 vmapped states vs mj_inverse")
 
 
-@pytest.mark.parametrize("name", ["chain12", "tree", "multi_joint_body"])
+@pytest.mark.parametrize("name", ["chain12", "tree", "multi_joint_body", "panda"])
 def test_scan_walk_matches_loop_walk(name):
     """The walk the bundle did not use, on the same states: same torques (with wrenches), same
     poses, and MuJoCo's torques."""
@@ -522,6 +522,30 @@ def test_scan_walk_matches_loop_walk(name):
     assert_close(got["tau"], bundle["tau_fext"], "lie_identity", f"{name} {other} vs other walk")
     assert_close(got["tau"], ref["tau_fext"], "id_vs_mujoco", f"{name} {other} walk vs MuJoCo")
     assert_close(got["poses"], bundle["poses"], "lie_identity", f"{name} {other} walk poses")
+
+
+def test_scan_walk_of_a_bushy_tree_matches_loop_walk():
+    """A tree of more segments (runs of links each the child of the one before) than the
+    segment scans take walks with the buffered scan: the same torques (with wrenches), mass
+    matrix and poses as the unrolled walk."""
+    from lie_opt._src.tree import SEGMENT_SCANS_MAX
+    from trees import random_tree
+
+    parents = [-1, 0, 0, 0, 1, 1, 2, 2, 3, 3, 0, 4]
+    starts = [i for i, p in enumerate(parents) if i == 0 or p != i - 1]
+    assert len(starts) > SEGMENT_SCANS_MAX
+    model = random_tree(parents, ["revolute", "prismatic"] * 6, seed=11)
+    rng = np.random.default_rng(11)
+    s = dict(q=rng.normal(size=(8, 12)), qd=rng.normal(size=(8, 12)), qdd=rng.normal(size=(8, 12)),
+             f_ext=rng.normal(size=(8, 12, 6)), tau=np.zeros((8, 12)))
+
+    def fn(model, q, qd, qdd, f, _):
+        return dict(tau=lie_opt.inverse_dynamics(model, q, qd, qdd, f),
+                    M=lie_opt.mass_matrix(model, q), poses=lie_opt.body_poses(model, q))
+
+    scanned, unrolled = (_batched(fn, model, s, mode, FAST_COMPILE) for mode in ("scan", "loop"))
+    for key in scanned:
+        assert_close(scanned[key], unrolled[key], "lie_identity", f"bushy tree {key}, scan vs loop walk")
 
 
 # --------------------------------------------------------------------------------------------

@@ -386,6 +386,36 @@ MUTATIONS: dict[str, Mutation] = {
         "pl.BlockSpec((rows, block), lambda b: (0, b))",
         "pl.BlockSpec((rows, block), lambda b: (0, 0))",
         (T + "test_lanes.py",)),
+    "pair_block_down_mask_with_diagonal": Mutation(  # R_j . d_j counted on top of the own column
+        S + "derivatives.py",
+        "np.tile(anc.T - np.eye(model.n), 3) * down",
+        "np.tile(anc.T, 3) * down",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "segment_scan_carry_stale": Mutation(  # every link of a scanned segment sees its start
+        S + "tree.py",
+        "        out = step(prev, x)\n        return out, out",
+        "        out = step(prev, x)\n        return prev, out",
+        (T + "test_dynamics.py::test_scan_walk_matches_loop_walk",)),
+    "segment_scan_backward_drops_children": Mutation(  # no child in a segment reaches its parent
+        S + "tree.py",
+        "    def body(acc, x):\n        return step(acc, x)[::-1]",
+        "    def body(acc, x):\n        return acc, step(acc, x)[0]",
+        (T + "test_dynamics.py::test_scan_walk_matches_loop_walk",)),
+    "segment_scan_branch_addend_dropped": Mutation(  # children of other segments never add up
+        S + "tree.py",
+        "return step(jax.tree.map(jnp.add, acc, extra), x)[::-1]",
+        "return step(acc, x)[::-1]",
+        (T + "test_dynamics.py::test_scan_walk_matches_loop_walk",)),
+    "segment_scan_starts_at_segment_head": Mutation(  # a branch starts from its parent segment's head
+        S + "tree.py",
+        "_index(outs[where[p][0]], where[p][1])",
+        "_index(outs[where[p][0]], 0)",
+        (T + "test_dynamics.py::test_scan_walk_matches_loop_walk",)),
+    "buffered_scan_reads_own_slot": Mutation(  # the buffered forward scan reads the link's own slot
+        S + "tree.py",
+        "out = step(_index(buf, p), x)",
+        "out = step(_index(buf, i), x)",
+        (T + "test_dynamics.py::test_scan_walk_of_a_bushy_tree_matches_loop_walk",)),
     "lanes_pallas_cut_rows_reversed": Mutation(  # a piece's rows read back in reverse order
         S + "lanes.py",
         "home.update({v: ((\"piece\", p, d), r) for d, vs in ex.items() for r, v in enumerate(vs)})",

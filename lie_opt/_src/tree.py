@@ -5,10 +5,14 @@
 Both run either as a static Python loop (fastest to run for small trees; XLA sees straight-line
 code) or as a ``lax.scan`` over links (compile time independent of n), as the model's static
 ``tree_walk`` field says ("loop", "scan", or "auto": loop up to ``AUTO_SCAN_THRESHOLD`` links).
+The scan runs over each segment of links (a run in which each link is the child of the one
+before), carrying the previous link's output, or, for trees of many segments, over all links
+with a buffer of their outputs indexed by parent.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Any, Callable
 
 import jax
@@ -27,6 +31,14 @@ WALKS = ("auto", "loop", "scan")
 # scanned (benchmarks/results/tree_walk_cpu/); so "auto" keeps the loop, and one-off solves
 # (the command line) ask for the scan.
 AUTO_SCAN_THRESHOLD = 16
+# The scan of a tree of at most SEGMENT_SCANS_MAX segments (runs of links each the child of the
+# one before: one for a serial chain) is one scan per segment carrying the previous link's
+# output, two links per step; over 1024 states on a CPU a chain's inverse dynamics runs 2x
+# (n = 28) and 1.8x (n = 64) faster than with a buffer of every link's output indexed by
+# parent, and compiles as fast (benchmarks/results/chain_scan_cpu/). Trees of more segments keep
+# the buffer, whose compile time does not grow with the tree.
+SEGMENT_SCANS_MAX = 8
+SEGMENT_SCAN_UNROLL = 2
 
 
 def uses_scan(model: "Model") -> bool:
@@ -37,6 +49,66 @@ def uses_scan(model: "Model") -> bool:
 
 def _index(tree: PyTree, i) -> PyTree:
     return jax.tree.map(lambda a: a[i], tree)
+
+
+def _segments(parents) -> list[tuple[int, int]]:
+    """The tree's links as maximal runs [s, e) in which each link's parent is the one before
+    (one run for a serial chain; links are in topological order)."""
+    starts = [i for i, p in enumerate(parents) if i == 0 or p != i - 1]
+    return list(zip(starts, starts[1:] + [len(parents)]))
+
+
+def _stack(outs: list[PyTree]) -> PyTree:
+    return jax.tree.map(lambda *a: jnp.concatenate(a), *outs)
+
+
+def _forward_segments(segments, parents, step, base, xs) -> PyTree:
+    """forward_walk as one scan per segment, carrying the previous link's output; a segment
+    starts from its first link's parent's output (static: an earlier segment's)."""
+    outs: list[PyTree] = []
+    where: dict[int, tuple[int, int]] = {}  # link -> (segment, row)
+
+    def body(prev, x):
+        out = step(prev, x)
+        return out, out
+
+    for k, (s, e) in enumerate(segments):
+        p = parents[s]
+        start = base if p < 0 else _index(outs[where[p][0]], where[p][1])
+        seg_xs = jax.tree.map(lambda a: a[s:e], xs)
+        outs.append(jax.lax.scan(body, start, seg_xs, unroll=SEGMENT_SCAN_UNROLL)[1])
+        where.update({i: (k, i - s) for i in range(s, e)})
+    return _stack(outs)
+
+
+def _backward_segments(segments, parents, step, zero, xs) -> PyTree:
+    """backward_walk as one reverse scan per segment, leaves' segments first, carrying the next
+    link's up value; a segment's final carry (its first link's up) is added to its parent's
+    input, the children of other segments entering each link as a per-link addend."""
+    ups: dict[int, list[PyTree]] = {}  # link -> up values of the segments it is the parent of
+    outs: list[PyTree] = []
+
+    def body(acc, x):
+        return step(acc, x)[::-1]
+
+    def body_with_branches(acc, inp):
+        x, extra = inp
+        return step(jax.tree.map(jnp.add, acc, extra), x)[::-1]
+
+    for s, e in reversed(segments):
+        seg_xs = jax.tree.map(lambda a: a[s:e], xs)
+        if any(i in ups for i in range(s, e)):
+            sums = [functools.reduce(lambda a, b: jax.tree.map(jnp.add, a, b), ups[i], zero)
+                    if i in ups else zero for i in range(s, e)]
+            extra = jax.tree.map(lambda *a: jnp.stack(a), *sums)
+            up, out = jax.lax.scan(body_with_branches, zero, (seg_xs, extra), reverse=True,
+                                   unroll=SEGMENT_SCAN_UNROLL)
+        else:
+            up, out = jax.lax.scan(body, zero, seg_xs, reverse=True, unroll=SEGMENT_SCAN_UNROLL)
+        outs.append(out)
+        if parents[s] >= 0:
+            ups.setdefault(parents[s], []).append(up)
+    return _stack(outs[::-1])
 
 
 def forward_walk(
@@ -52,6 +124,10 @@ def forward_walk(
         for i, p in enumerate(parents):
             outs.append(step(base if p < 0 else outs[p], _index(xs, i)))
         return jax.tree.map(lambda *a: jnp.stack(a), *outs)
+
+    segments = _segments(parents)
+    if len(segments) <= SEGMENT_SCANS_MAX:
+        return _forward_segments(segments, parents, step, base, xs)
 
     slots = np.array([p if p >= 0 else n for p in parents], dtype=np.int32)
     buf = jax.tree.map(lambda b: jnp.zeros((n + 1,) + jnp.shape(b), jnp.result_type(b)).at[n].set(b), base)
@@ -84,6 +160,10 @@ def backward_walk(
             if p >= 0:
                 acc[p] = jax.tree.map(jnp.add, acc[p], up)
         return jax.tree.map(lambda *a: jnp.stack(a), *outs)
+
+    segments = _segments(parents)
+    if len(segments) <= SEGMENT_SCANS_MAX:
+        return _backward_segments(segments, parents, step, zero, xs)
 
     slots = np.array([p if p >= 0 else n for p in parents], dtype=np.int32)
     buf = jax.tree.map(lambda z: jnp.zeros((n + 1,) + jnp.shape(z), jnp.result_type(z)), zero)
