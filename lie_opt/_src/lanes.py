@@ -463,9 +463,10 @@ def _run_pallas(program: StateProgram, lp: _LaneProgram, flat_args: list[Array],
                 num_warps: int, kernel_ops: int, interpret: bool) -> list[Array]:
     """As :func:`_run_xla`, as Pallas kernels over blocks of ``block`` states: the lane program
     cut into consecutive pieces of at most ``kernel_ops`` operations, one kernel each, the
-    values a later piece or the outputs need written as (block,) rows of the piece's outputs
-    (one per dtype; booleans, there and in the inputs, as int32), padded to a power-of-two
-    number of rows (docs/batching.md §3). ``lp``: the program on lanes of one block."""
+    values a later piece or the outputs need written, each as soon as it is computed, as
+    (block,) rows of the piece's outputs (one per dtype; booleans, there and in the inputs, as
+    int32), padded to a power-of-two number of rows (docs/batching.md §3). ``lp``: the program
+    on lanes of one block."""
     from jax.experimental import pallas as pl
 
     size = flat_args[0].shape[1]
@@ -504,6 +505,10 @@ def _run_pallas(program: StateProgram, lp: _LaneProgram, flat_args: list[Array],
 
         def kernel(*refs, eqns=eqns, ex=ex, needs=needs):
             slot = dict(zip(needs, refs))
+            # each exported value is stored as soon as it is computed, so that it need not stay
+            # in a register until the kernel's end
+            store = {v: (out, r) for out, vs in zip(refs[len(needs):], ex.values())
+                     for r, v in enumerate(vs)}
             env: dict = {}
 
             def read(v):
@@ -518,9 +523,9 @@ def _run_pallas(program: StateProgram, lp: _LaneProgram, flat_args: list[Array],
                 outs = e.primitive.bind(*[read(v) for v in e.invars], **e.params)
                 for v, o in zip(e.outvars, outs if e.primitive.multiple_results else [outs]):
                     env[v] = o
-            for out, vs in zip(refs[len(needs):], ex.values()):
-                for r, v in enumerate(vs):
-                    out[r, :] = env[v].astype(out.dtype)
+                    if v in store:
+                        out, r = store[v]
+                        out[r, :] = o.astype(out.dtype)
 
         shapes = [(_padded_rows(len(vs)), d) for d, vs in ex.items()]
         results = pl.pallas_call(
