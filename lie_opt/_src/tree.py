@@ -27,9 +27,10 @@ PyTree = Any
 WALKS = ("auto", "loop", "scan")
 # "auto": Python loop up to this many links, lax.scan beyond (compile time grows with an
 # unrolled loop). A single solve's program compiles 20-50 % faster as a scan from about six
-# links on and runs as fast, but a CPU batch of 256 solves of a 7-link chain runs 1.5x slower
-# scanned (benchmarks/results/tree_walk_cpu/); so "auto" keeps the loop, and one-off solves
-# (the command line) ask for the scan.
+# links on and runs as fast; a CPU batch of 256 solves of a 7-link chain ran 1.5x slower with
+# the buffered scan (benchmarks/results/tree_walk_cpu/), about as fast with the segment scans
+# below (benchmarks/results/chain_scan_cpu/). "auto" keeps the loop, and one-off solves (the
+# command line) ask for the scan.
 AUTO_SCAN_THRESHOLD = 16
 # The scan of a tree of at most SEGMENT_SCANS_MAX segments (runs of links each the child of the
 # one before: one for a serial chain) is one scan per segment carrying the previous link's
