@@ -422,6 +422,11 @@ MUTATIONS: dict[str, Mutation] = {
         "home.update({v: ((\"piece\", p, d), len(vs) - 1 - r) for d, vs in ex.items() for r, v in enumerate(vs)})",
         (T + "test_lanes.py::test_pallas_cuts_carry_booleans_integers_and_inputs",
          T + "test_lanes.py::test_pallas_kernel_in_the_interpreter_equals_the_vmapped_pass")),
+    "lanes_pallas_store_every_value_in_row_zero": Mutation(  # exports overwrite one row
+        S + "lanes.py",
+        "out[r, :] = o.astype(out.dtype)",
+        "out[0, :] = o.astype(out.dtype)",
+        (T + "test_lanes.py::test_pallas_kernel_in_the_interpreter_equals_the_vmapped_pass",)),
     "closed_kinematic_curvature_dropped": Mutation(  # closed chains' curvature term K
         S + "closed_derivatives.py",
         "H = t.E.T @ C @ t.E + cross + cross.T + kinematic_curvature(dyn, t, t.D_red.T @ nu, lam)",
