@@ -548,6 +548,20 @@ def test_scan_walk_of_a_bushy_tree_matches_loop_walk():
         assert_close(scanned[key], unrolled[key], "lie_identity", f"bushy tree {key}, scan vs loop walk")
 
 
+def test_scan_walk_promotes_mixed_dtypes_as_the_loop_walk():
+    """A float32 model with float64 velocities and accelerations: the scanned walk promotes
+    its carries as the unrolled walk does (same dtype, same torques)."""
+    from trees import random_tree
+
+    model = random_tree([-1, 0, 1, 2, 1, 4], ["revolute"] * 6, seed=1)
+    m32 = jax.tree.map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a, model)
+    q, qd, qdd = np.random.default_rng(1).normal(size=(3, 6))
+    q32 = q.astype(np.float32)
+    got = {w: lie_opt.inverse_dynamics(m32.replace(tree_walk=w), q32, qd, qdd) for w in ("loop", "scan")}
+    assert got["scan"].dtype == got["loop"].dtype == jnp.float64
+    np.testing.assert_allclose(got["scan"], got["loop"], rtol=1e-6, atol=1e-6)
+
+
 # --------------------------------------------------------------------------------------------
 # physical invariants along motions
 

@@ -115,8 +115,9 @@ class Model:
     frame. ``body_link``/``body_offset`` map each source (e.g. MuJoCo) body to the link that carries
     it and its fixed frame there, so wrenches and closures can be given per body.
     ``tree_walk`` ("auto", "loop" or "scan", static) says how the recursions are traced: an
-    unrolled loop (fast to run) or a ``lax.scan`` over links (compile time independent of n);
-    "auto" unrolls up to 16 links.
+    unrolled loop (fast to run) or ``lax.scan`` over links (compile time independent of n: one
+    scan per run of links each the child of the one before, up to 8 runs, else one over all
+    links); "auto" unrolls up to 16 links.
     """
 
     parents: tuple[int, ...] = static_field()

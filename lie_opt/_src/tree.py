@@ -59,6 +59,12 @@ def _segments(parents) -> list[tuple[int, int]]:
     return list(zip(starts, starts[1:] + [len(parents)]))
 
 
+def _as_carry(value: PyTree, like: PyTree) -> PyTree:
+    """``value`` in the dtypes of the step's output ``like``, so that a scan's carry keeps one
+    type where the step promotes (a float32 model with float64 velocities)."""
+    return jax.tree.map(lambda v, o: jnp.asarray(v, o.dtype), value, like)
+
+
 def _stack(outs: list[PyTree]) -> PyTree:
     return jax.tree.map(lambda *a: jnp.concatenate(a), *outs)
 
@@ -77,6 +83,7 @@ def _forward_segments(segments, parents, step, base, xs) -> PyTree:
         p = parents[s]
         start = base if p < 0 else _index(outs[where[p][0]], where[p][1])
         seg_xs = jax.tree.map(lambda a: a[s:e], xs)
+        start = _as_carry(start, jax.eval_shape(step, start, _index(seg_xs, 0)))
         outs.append(jax.lax.scan(body, start, seg_xs, unroll=SEGMENT_SCAN_UNROLL)[1])
         where.update({i: (k, i - s) for i in range(s, e)})
     return _stack(outs)
@@ -98,6 +105,7 @@ def _backward_segments(segments, parents, step, zero, xs) -> PyTree:
 
     for s, e in reversed(segments):
         seg_xs = jax.tree.map(lambda a: a[s:e], xs)
+        zero = _as_carry(zero, jax.eval_shape(step, zero, _index(seg_xs, 0))[1])
         if any(i in ups for i in range(s, e)):
             sums = [functools.reduce(lambda a, b: jax.tree.map(jnp.add, a, b), ups[i], zero)
                     if i in ups else zero for i in range(s, e)]
@@ -150,7 +158,7 @@ def backward_walk(
     xs: PyTree,
 ) -> PyTree:
     """(out_i, up_i) = step(sum of up_c over children c of i, xs_i), leaves first; ``zero`` is
-    the empty sum. Returns out stacked (n, ...) in link order."""
+    the empty sum (zeros). Returns out stacked (n, ...) in link order."""
     parents, n = model.parents, model.n
     if not uses_scan(model):
         acc: list[PyTree] = [zero] * n
