@@ -70,9 +70,8 @@ def _outer_sum(A: Array, B: Array) -> Array:
 
 
 # Up to this many links the subtree sums are additions from the leaves up (at n = 7 on a CPU
-# they halve the first derivatives' time once the other products are elementwise, and still run
-# 1.2x faster at n = 8); beyond, one product with the ancestor mask runs as fast (n = 9) or
-# faster (1.03x at n = 12, 1.5x at n = 16, n = 28) and compiles 20-30 % faster: from 9 links
+# they halve the first derivatives' time once the other products are elementwise); beyond, one
+# product with the ancestor mask runs as fast or faster and compiles faster, since from 9 links
 # XLA's CPU backend splits the additions' stack into a loop per link.
 SUBTREE_ADDITIONS_MAX_LINKS = 8
 
@@ -159,8 +158,8 @@ def _pair_block(
     included), R_j . d_c where k is a strict descendant of j, zero elsewhere: R (n, 6), cols and
     D per column kind (q, qd, qdd) -> (n, 3n) (docs/dynamics.md §4). Two products over all 3n
     columns, (n, 12) x (12, 3n) for [Gs R, -Bs^T R] . [u_c, w_c] and (n, 6) x (6, 3n) for
-    R . d_c, then the masks: faster on a CPU than the elementwise outer sums of
-    :func:`_tree_pairs` (1.04x at n = 7, 1.08x at n = 28)."""
+    R . d_c, then the masks: a little faster on a CPU than the elementwise outer sums of
+    :func:`_tree_pairs`, which the contracted pass keeps."""
     PG, PB = _mv(w.Gs, R), _mv(jnp.swapaxes(w.Bs, -1, -2), R)
     anc = ancestor_mask(model)
     U = jnp.concatenate([jnp.concatenate([u, jnp.zeros_like(u) if v is None else v], -1)
