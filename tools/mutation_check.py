@@ -316,8 +316,8 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_dynamics.py::test_joint_transforms_and_adjoints_are_the_exponentials",)),
     "tensor_slices_reversed": Mutation(  # slice i of d2tau/dx2 from the weights e_{n-1-i}
         S + "derivatives.py",
-        "unit = jnp.eye(model.n, dtype=q.dtype)",
-        "unit = jnp.eye(model.n, dtype=q.dtype)[::-1]",
+        "Si, Sm, Vm = S[:, None], S[None], V[None]",
+        "Si, Sm, Vm = S[::-1, None], S[None], V[None]",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     "qd_acceleration_column_once": Mutation(  # d Vdot/d qd_k with Sdot_k once, not twice
         S + "derivatives.py",
@@ -357,8 +357,23 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_derivatives.py",)),
     "contracted_diagonal_keeps_vkv_whole": Mutation(  # V'^T K V' not halved on the (q_j, q_j) entries
         S + "derivatives.py",
-        "_dot(Rw - 0.5 * KSd, Sdot)",
-        "_dot(Rw - KSd, Sdot)",
+        "_dots(Rw - 0.5 * KSd, Sdot)",
+        "_dots(Rw - KSd, Sdot)",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "unit_jets_path_reversed": Mutation(  # the path from m to i's parent as Vp_m - Vp_i
+        S + "derivatives.py",
+        "lie.ad_dual_apply(Vp[:, None] - Vp[None], GS[:, None])",
+        "lie.ad_dual_apply(Vp[None] - Vp[:, None], GS[:, None])",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "unit_jets_shallower_link": Mutation(  # composite inertias at the shallower of two links
+        S + "derivatives.py",
+        "anc.T[e] * X[None] + (anc - np.eye(model.n))[e] * X[:, None]",
+        "anc.T[e] * X[:, None] + (anc - np.eye(model.n))[e] * X[None]",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "hessian_blocks_ug_l_transposed": Mutation(  # -ug_j . L_c taken where c is below j
+        S + "derivatives.py",
+        "M_q = M_q - jnp.concatenate([anc * ugL, zero, zero], -1)",
+        "M_q = M_q - jnp.concatenate([anc.T * ugL, zero, zero], -1)",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     # --- lanes (fused_vmap)
     "lanes_dot_general_reversed_contraction": Mutation(  # pairs entry k with entry K-1-k
@@ -434,13 +449,13 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_problem.py::test_closed_chain_cost_hessian_shares_terms_exactly",)),
     "first_derivatives_factor_2": Mutation(  # dtau/dq doubled
         S + "derivatives.py",
-        "dtau = _pair_block(model, w, w.S, cols, D)",
-        "dtau = _pair_block(model, w, w.S, cols, D).at[:, :n].multiply(2.0)",
+        "dtau = _tree_products(model, jnp.concatenate([PG, -PB], -1)",
+        "dtau = 2.0 * _tree_products(model, jnp.concatenate([PG, -PB], -1)",
         (T + "test_derivatives.py",)),
     "first_derivatives_factor_2/mujoco_fd": Mutation(
         S + "derivatives.py",
-        "dtau = _pair_block(model, w, w.S, cols, D)",
-        "dtau = _pair_block(model, w, w.S, cols, D).at[:, :n].multiply(2.0)",
+        "dtau = _tree_products(model, jnp.concatenate([PG, -PB], -1)",
+        "dtau = 2.0 * _tree_products(model, jnp.concatenate([PG, -PB], -1)",
         (T + "test_derivatives.py::test_first_derivatives_match_mujoco_inverse_fd",)),
     # --- splines
     "spline_basis_swapped": Mutation(  # Cox-de Boor's left/right coefficients exchanged

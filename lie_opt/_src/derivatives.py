@@ -57,16 +57,9 @@ def _mv(M: Array, v: Array) -> Array:
     return jnp.einsum("nij,nj->ni", M, v)
 
 
-def _dot(a: Array, b: Array) -> Array:
-    """Per-link dot products: (n, k) x (n, k) -> (n,)."""
-    return jnp.einsum("jk,jk->j", a, b)
-
-
-def _outer_sum(A: Array, B: Array) -> Array:
-    """A B^T for (..., r, k) and (..., c, k) as k broadcast products, (..., r, c). Under vmap
-    XLA's CPU emitter runs these tiny batched dot_generals several times slower than the one
-    fused elementwise loop this becomes."""
-    return lie.small_matmul(A, jnp.swapaxes(B, -1, -2))
+def _dots(a: Array, b: Array) -> Array:
+    """Dot products along the last axis, broadcasting: (..., 6) x (..., 6) -> (...)."""
+    return jnp.sum(a * b, -1)
 
 
 # Up to this many links the subtree sums are additions from the leaves up (at n = 7 on a CPU
@@ -143,29 +136,21 @@ def _own_blocks(w: _World, cols: list[tuple[Array, Array | None]]) -> list[Array
     return [_mv(w.Gs, u) - (0.0 if v is None else _mv(w.Bs, v)) for u, v in cols]
 
 
-def _tree_pairs(model: Model, up: list[tuple[Array, Array]], R: Array, D: Array) -> Array:
-    """[j, c] = sum over the pairs (A, B) of ``up`` of A_j . B_c where c's joint is up the tree
-    from j's (j included), R_j . D_c where it is a strict descendant, zero elsewhere: pairs of
-    (n, 6), R, D (n, 6) -> (n, n)."""
-    anc = ancestor_mask(model)
-    return anc * sum(_outer_sum(A, B) for A, B in up) + (anc.T - np.eye(model.n)) * _outer_sum(R, D)
+def _column_vectors(cols: list[tuple[Array, Array | None]]) -> Array:
+    """[u_c, w_c] of every column c of :func:`_columns`, (3n, 12) (w_c zero for qdd)."""
+    return jnp.concatenate([jnp.concatenate([u, jnp.zeros_like(u) if v is None else v], -1)
+                            for u, v in cols])
 
 
-def _pair_block(
-    model: Model, w: _World, R: Array, cols: list[tuple[Array, Array | None]], D: list[Array]
-) -> Array:
-    """[j, c] = R_j . (Gs_j u_c - Bs_j w_c) where c's joint k is up the tree from j (j
-    included), R_j . d_c where k is a strict descendant of j, zero elsewhere: R (n, 6), cols and
-    D per column kind (q, qd, qdd) -> (n, 3n) (docs/dynamics.md §4). Two products over all 3n
-    columns, (n, 12) x (12, 3n) for [Gs R, -Bs^T R] . [u_c, w_c] and (n, 6) x (6, 3n) for
-    R . d_c, then the masks: a little faster on a CPU than the elementwise outer sums of
-    :func:`_tree_pairs`, which the contracted pass keeps."""
-    PG, PB = _mv(w.Gs, R), _mv(jnp.swapaxes(w.Bs, -1, -2), R)
+def _tree_products(model: Model, X: Array, U: Array, R: Array, D: Array) -> Array:
+    """[..., j, c] = X_j . U_c where c's joint is up the tree from j's (j included), R_j . D_c
+    where it is a strict descendant, zero elsewhere: X (..., n, k), U (3n, k), R (..., n, 6),
+    D (3n, 6) -> (..., n, 3n). Two products over all 3n columns, then the masks: on a CPU a
+    little faster than elementwise outer sums at n = 7 and well ahead beyond (docs/dynamics.md
+    §4, §6)."""
     anc = ancestor_mask(model)
-    U = jnp.concatenate([jnp.concatenate([u, jnp.zeros_like(u) if v is None else v], -1)
-                         for u, v in cols])  # (3n, 12)
-    up = jnp.einsum("jk,ck->jc", jnp.concatenate([PG, -PB], -1), U)
-    down = jnp.einsum("jk,ck->jc", R, jnp.concatenate(D))
+    up = jnp.einsum("...jk,ck->...jc", X, U)
+    down = jnp.einsum("...jk,ck->...jc", R, D)
     return np.tile(anc, 3) * up + np.tile(anc.T - np.eye(model.n), 3) * down
 
 
@@ -178,8 +163,12 @@ def _first_order_terms(
     cols = _columns(w)
     D = _own_blocks(w, cols)
     D[0] = D[0] - lie.ad_dual_apply(w.S, w.Fs)  # q columns: -ad*_S F turns with q_k
-    tau = _dot(w.S, w.Fs) + joint_space_terms(model, q, qd, qdd)
-    dtau = _pair_block(model, w, w.S, cols, D)
+    tau = _dots(w.S, w.Fs) + joint_space_terms(model, q, qd, qdd)
+    # [j, c] = S_j . (Gs_j u_c - Bs_j w_c) where c's joint is up the tree from j, S_j . d_c
+    # where it is a strict descendant (docs/dynamics.md §4).
+    PG, PB = _mv(w.Gs, w.S), _mv(jnp.swapaxes(w.Bs, -1, -2), w.S)
+    dtau = _tree_products(model, jnp.concatenate([PG, -PB], -1), _column_vectors(cols), w.S,
+                          jnp.concatenate(D))
     # Joint-space terms are diagonal in each block: stiffness (q), damping (qd), armature (qdd).
     diag = jnp.concatenate([model.stiffness, model.damping, model.armature]).astype(dt)
     return tau, dtau + jnp.tile(jnp.eye(n, dtype=dt), (1, 3)) * diag
@@ -264,31 +253,65 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     ub = lie.ad_dual_apply(S, _subtree_sums(model, beta - qd[:, None] * ua))
     ug = lie.ad_dual_apply(S, w.Fs)
     Rw = ub + qd[:, None] * lie.ad_dual_apply(S, ua) - lie.ad_dual_apply(V, ua)  # (n, 6) on w_c
-    XA = w.A + qd[:, None] * lie.bracket(S, V) - S * qdd[:, None]  # (n, 6) (X Vdot_p)_j
-    s = _dot(ua, lie.bracket(S, XA)) + _dot(ub, lie.bracket(S, V)) + _dot(ug, lie.bracket(S, Lam))
+    SXA, SV = _local_brackets(w, qd, qdd)
+    s = _dots(ua, SXA) + _dots(ub, SV) + _dots(ug, lie.bracket(S, Lam))
 
-    # H = M + M^T, M's blocks (n, n). M's q rows: the bilinear part sum_j Lam_j'^T f_j' (f_j' =
-    # G_j u_c - B_j w_c summed over the links below both j's and c's joints: Gs L . u_c -
-    # Bs^T L . w_c up the tree, L_j . d_c down it), joint j's local terms over its strict
-    # ancestors' columns (-ua . u_c - Rw . w_c, and -ug . L_c on q columns) and KSd . w_c up the
-    # tree (j included): one masked product per row vector Aq, Bq, -ug (n, 6) per column kind.
-    # On the diagonal (c = j) the local terms are removed, KSd . w halved and s / 2 added. M's
-    # qd rows: Aqd . w_c up the tree, KS . w halved on the diagonal. M's qdd rows are zero.
+    return _hessian_blocks(model, w, cols, _Jets(L=L, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, ug=ug))
+
+
+def _local_brackets(w: _World, qd: Array, qdd: Array) -> tuple[Array, Array]:
+    """ad_{S_j} (X Vdot_p)_j and ad_{S_j} V_j (n, 6), with (X Vdot_p)_j = A_j + qd_j ad_{S_j} V_j
+    - S_j qdd_j: the arms of the diagonal's local term s (docs/dynamics.md §6)."""
+    XA = w.A + qd[:, None] * lie.bracket(w.S, w.V) - w.S * qdd[:, None]
+    return lie.bracket(w.S, XA), lie.bracket(w.S, w.V)
+
+
+class _Jets(NamedTuple):
+    """The weight-dependent terms of one contracted Hessian (docs/dynamics.md §6), leading axis n
+    (links / joints): each (n, 6) but s (n,). ug does not depend on the weights."""
+
+    L: Array  # world form of d Lam_j / dq_j
+    ua: Array  # ad*_S abar, abar the subtree sums of G Lam
+    Rw: Array  # the local weight on w_c
+    KSd: Array  # Ks_j Sdot_j
+    KS: Array  # Ks_j S_j
+    s: Array  # the diagonal's local second-order term
+    ug: Array  # ad*_S F
+
+
+def _hessian_blocks(model: Model, w: _World, cols: list[tuple[Array, Array | None]],
+                    j: _Jets) -> Array:
+    """H = M + M^T (..., 3n, 3n) from the jets of one weight vector, or of several along the
+    jets' leading axes (docs/dynamics.md §6).
+
+    M's q rows: the bilinear part sum_j Lam_j'^T f_j' (f_j' = G_j u_c - B_j w_c summed over the
+    links below both j's and c's joints: Gs L . u_c - Bs^T L . w_c up the tree, L_j . d_c down
+    it), joint j's local terms over its strict ancestors' columns (-ua . u_c - Rw . w_c, and
+    -ug . L_c on q columns) and KSd . w_c up the tree (j included): the row vectors [Aq, Bq]
+    (..., n, 12) against [u_c, w_c] and L against d_c, one product over all 3n columns each, then
+    the masks. On the diagonal (c = j) the local terms are removed, KSd . w halved and s / 2
+    added. M's qd rows: Aqd . w_c up the tree, KS . w halved on the diagonal. M's qdd rows are
+    zero."""
+    n, anc, eye = model.n, ancestor_mask(model), np.eye(model.n)
+    S, Sdot = w.S, w.Sdot
+    L, ua, Rw, KSd, KS, s, ug = j.L, j.ua, j.Rw, j.KSd, j.KS, j.s, j.ug
     (a, _), (u_qd, _), _ = cols
-    D = _own_blocks(w, cols)
-    PG, PB = _mv(w.Gs, L), _mv(jnp.swapaxes(w.Bs, -1, -2), L)
+    PG = jnp.einsum("mab,...mb->...ma", w.Gs, L)
+    PB = jnp.einsum("mba,...mb->...ma", w.Bs, L)
     Aq, Bq, Aqd = PG - ua, KSd - PB - Rw, KS - ua
-    M_qq = _tree_pairs(model, [(Aq, a), (Bq, Sdot), (-ug, L)], L, D[0]) + jnp.diag(
-        _dot(ua, a) + _dot(Rw - 0.5 * KSd, Sdot) + _dot(ug, L) + 0.5 * s)
-    M_qqd = _tree_pairs(model, [(Aq, u_qd), (Bq, S)], L, D[1]) + jnp.diag(
-        _dot(ua, u_qd) + _dot(Rw - 0.5 * KSd, S))
-    M_qqdd = _tree_pairs(model, [(Aq, S)], L, D[2]) + jnp.diag(_dot(ua, S))
-    M_qdq = anc * _outer_sum(Aqd, Sdot) - jnp.diag(0.5 * _dot(KS, Sdot))
-    M_qdqd = anc * _outer_sum(Aqd, S) - jnp.diag(0.5 * _dot(KS, S))
-    z = jnp.zeros_like(M_qq)
-    rows = ([M_qq, M_qqd, M_qqdd], [M_qdq, M_qdqd, z], [z, z, z])
-    M = jnp.concatenate([jnp.concatenate(r, 1) for r in rows])
-    return M + M.T
+    M_q = _tree_products(model, jnp.concatenate([Aq, Bq], -1), _column_vectors(cols), L,
+                         jnp.concatenate(_own_blocks(w, cols)))
+    ugL = jnp.einsum("jk,...ck->...jc", ug, L)
+    zero = jnp.zeros_like(ugL)
+    M_q = M_q - jnp.concatenate([anc * ugL, zero, zero], -1)
+    d_q = jnp.concatenate([
+        _dots(ua, a) + _dots(Rw - 0.5 * KSd, Sdot) + _dots(ug, L) + 0.5 * s,
+        _dots(ua, u_qd) + _dots(Rw - 0.5 * KSd, S), _dots(ua, S)], -1)  # (..., 3n)
+    M_qd = (np.tile(anc, 2) * jnp.einsum("...jk,ck->...jc", Aqd, jnp.concatenate([Sdot, S]))
+            - 0.5 * np.tile(eye, 2) * jnp.concatenate([_dots(KS, Sdot), _dots(KS, S)], -1)[..., None, :])
+    M = jnp.concatenate([M_q + np.tile(eye, 3) * d_q[..., None, :],
+                         jnp.concatenate([M_qd, zero], -1), jnp.concatenate([zero] * 3, -1)], -2)
+    return M + jnp.swapaxes(M, -1, -2)
 
 
 def _contracted(
@@ -342,12 +365,55 @@ def inverse_dynamics_contracted_hessian(
 
 
 # ----------------------------------------------------------------------------- second order
+def _deeper(model: Model, X: Array) -> Array:
+    """X at the deeper of two related links, zero for unrelated ones: (n, ...) -> (n, n, ...),
+    [i, m] = X_m where m is in i's subtree (i included), X_i where m is a strict ancestor of i."""
+    anc = ancestor_mask(model)
+    e = (...,) + (None,) * (X.ndim - 1)
+    return anc.T[e] * X[None] + (anc - np.eye(model.n))[e] * X[:, None]
+
+
+def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
+    """The jets of :func:`_contracted_terms` for every unit weight vector lam = e_i at once,
+    leading axes (i, link) (ug shared, (n, 6)). With lam = e_i the multipliers' twist is S_i on
+    i's subtree and zero elsewhere, so every subtree sum of a weighted term is the subtree sum
+    of its unweighted factor at the deeper of i and the link, applied to S_i: matrix-vector
+    products per pair, no per-pair 6 x 6 products or sums (docs/dynamics.md §5)."""
+    anc = ancestor_mask(model)
+    sub = anc.T[..., None]  # [i, m]: m in i's subtree
+    up = (anc - np.eye(model.n))[..., None]  # [i, m]: m a strict ancestor of i
+    S, V, Sdot = w.S, w.V, w.Sdot
+    Si, Sm, Vm = S[:, None], S[None], V[None]
+    Vp = V - S * qd[:, None]
+    # Ks_m = ad*_{S_i} Gd + Gd ad_{S_i} with Gd the composite inertia at the deeper link.
+    Gd = _deeper(model, w.Gs)
+    mv = lie._matvec  # (n, n, 6, 6) x (.., .., 6), elementwise: faster here than a batched dot
+    Sis = lie.bracket(Si, Sm)  # ad_{S_i} S_m
+    KSd = lie.ad_dual_apply(Si, mv(Gd, Sdot[None])) + mv(Gd, lie.bracket(Si, Sdot[None]))
+    KS = lie.ad_dual_apply(Si, mv(Gd, Sm)) + mv(Gd, Sis)
+    ua = lie.ad_dual_apply(Sm, mv(Gd, Si))
+    # Subtree sums of beta - qd ua: (bar(G V) - G ad_V - qd ad*_S Gs) summed below the deeper
+    # link, applied to S_i, and for m above i the path from m to i's parent: ad*_{Vp_i - Vp_m}.
+    Y = lie.ad_dual_product(V, w.G)
+    C = _subtree_sums(model, _bar(w.GV) - jnp.swapaxes(Y, -1, -2)
+                      - qd[:, None, None] * lie.ad_dual_product(S, w.Gs))
+    GS = _mv(w.Gs, S)
+    ub = lie.ad_dual_apply(Sm, mv(_deeper(model, C), Si)
+                           - up * lie.ad_dual_apply(Vp[:, None] - Vp[None], GS[:, None]))
+    ug = lie.ad_dual_apply(S, w.Fs)
+    Rw = ub + qd[None, :, None] * lie.ad_dual_apply(Sm, ua) - lie.ad_dual_apply(Vm, ua)
+    SXA, SV = _local_brackets(w, qd, qdd)
+    s = _dots(ua, SXA) + _dots(ub, SV) - sub[..., 0] * _dots(ug, Sis)  # ug . ad_{S_m} Lam_m
+    return _Jets(L=sub * Sis, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, ug=ug)
+
+
 def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None) -> Array:
-    """d2tau/dx2 (n, 3n, 3n): the contracted Hessian on each unit weight vector e_i (it is
-    linear in lam), the world terms formed once (docs/dynamics.md §5)."""
+    """d2tau/dx2 (n, 3n, 3n): tau_i's Hessian is the contracted Hessian of the unit weight
+    vector e_i (it is linear in lam); the jets of all n at once (:func:`_unit_jets`), then the
+    blocks of each (docs/dynamics.md §5)."""
     w = _world_terms(model, q, qd, qdd, f_ext)
-    unit = jnp.eye(model.n, dtype=q.dtype)
-    return jax.vmap(lambda e: _contracted_terms(model, w, qd, qdd, e))(unit)
+    cols = _columns(w)
+    return _hessian_blocks(model, w, cols, _unit_jets(model, w, qd, qdd))
 
 
 def inverse_dynamics_second_derivatives(
