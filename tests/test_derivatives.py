@@ -371,6 +371,29 @@ def test_subtree_sums_add_each_links_descendants(monkeypatch, limit):
                      "lie_identity", f"subtree sums, {m.n} links")
 
 
+@pytest.mark.parametrize("limit", [0, 100])  # dots from the first link; broadcast products
+def test_pair_products_in_both_forms_equal_autodiff(monkeypatch, limit):
+    """The masked products over pairs of joints as dots and as broadcast products (the two forms
+    DENSE_PRODUCTS_MIN_LINKS chooses between): the first derivatives, the contracted Hessian and
+    the full tensor of a branched tree with a slide, against autodiff."""
+    monkeypatch.setattr(D, "DENSE_PRODUCTS_MIN_LINKS", limit)
+    m = model("tree5").replace(damping=jnp.full(5, 0.3))
+    q, qd, qdd, lam, f = (a[0] for a in states(m.n, seed=limit))
+
+    @jax.jit  # traced here, after the patch
+    def both(m, q, qd, qdd, lam, f):
+        return [(lie_opt.inverse_dynamics_derivatives(m, q, qd, qdd, f, method=k),
+                 lie_opt.inverse_dynamics_contracted_hessian(m, q, qd, qdd, lam, f, method=k),
+                 lie_opt.inverse_dynamics_second_derivatives(m, q, qd, qdd, f, method=k))
+                for k in ("analytic", "autodiff")]
+
+    (J, H, T), (J_ad, H_ad, T_ad) = both(m, q, qd, qdd, lam, f)
+    assert_close(jnp.concatenate(J, 1), jnp.concatenate(J_ad, 1), "analytic_vs_autodiff",
+                 f"dtau/dx, limit {limit}")
+    assert_close(H, H_ad, "analytic_vs_autodiff", f"lam . d2tau, limit {limit}")
+    assert_close(T, T_ad, "analytic_vs_autodiff", f"d2tau, limit {limit}")
+
+
 @given(st.integers(0, 1000), st.integers(2, 5))
 @settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_analytic_derivatives_equal_autodiff_on_random_models(seed, n):

@@ -370,6 +370,11 @@ MUTATIONS: dict[str, Mutation] = {
         "anc.T[e] * X[None] + (anc - np.eye(model.n))[e] * X[:, None]",
         "anc.T[e] * X[:, None] + (anc - np.eye(model.n))[e] * X[None]",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "pair_products_dot_columns_reversed": Mutation(  # the dot form pairs row j with column -c
+        S + "derivatives.py",
+        'return jnp.einsum("...jk,...ck->...jc", X, Y)',
+        'return jnp.einsum("...jk,...ck->...jc", X, Y[..., ::-1, :])',
+        (T + "test_derivatives.py::test_pair_products_in_both_forms_equal_autodiff",)),
     "hessian_blocks_ug_l_transposed": Mutation(  # -ug_j . L_c taken where c is below j
         S + "derivatives.py",
         "M_q = M_q - jnp.concatenate([anc * ugL, zero, zero], -1)",

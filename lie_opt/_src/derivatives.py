@@ -136,6 +136,21 @@ def _own_blocks(w: _World, cols: list[tuple[Array, Array | None]]) -> list[Array
     return [_mv(w.Gs, u) - (0.0 if v is None else _mv(w.Bs, v)) for u, v in cols]
 
 
+# From this many links the products X_j . Y_c over all pairs of joints are dots, which XLA's CPU
+# backend runs as a batched matrix product; below, k broadcast products, one fused elementwise
+# loop over the batch: at n = 2 the dot costs 1.4x, at n = 7 1.1-1.2x for the first derivatives,
+# and from n = 14 to 28 the two run alike (benchmarks/results/hessian_blocks_cpu/).
+DENSE_PRODUCTS_MIN_LINKS = 16
+
+
+def _pairs(X: Array, Y: Array) -> Array:
+    """[..., j, c] = X_j . Y_c: X (..., n, k) rows per link, Y (..., c, k) -> (..., n, c),
+    leading axes broadcast."""
+    if X.shape[-2] < DENSE_PRODUCTS_MIN_LINKS:
+        return lie.small_matmul(X, jnp.swapaxes(Y, -1, -2))
+    return jnp.einsum("...jk,...ck->...jc", X, Y)
+
+
 def _column_vectors(cols: list[tuple[Array, Array | None]]) -> Array:
     """[u_c, w_c] of every column c of :func:`_columns`, (3n, 12) (w_c zero for qdd)."""
     return jnp.concatenate([jnp.concatenate([u, jnp.zeros_like(u) if v is None else v], -1)
@@ -145,13 +160,10 @@ def _column_vectors(cols: list[tuple[Array, Array | None]]) -> Array:
 def _tree_products(model: Model, X: Array, U: Array, R: Array, D: Array) -> Array:
     """[..., j, c] = X_j . U_c where c's joint is up the tree from j's (j included), R_j . D_c
     where it is a strict descendant, zero elsewhere: X (..., n, k), U (3n, k), R (..., n, 6),
-    D (3n, 6) -> (..., n, 3n). Two products over all 3n columns, then the masks: on a CPU a
-    little faster than elementwise outer sums at n = 7 and well ahead beyond (docs/dynamics.md
-    §4, §6)."""
+    D (3n, 6) -> (..., n, 3n). Two products over all 3n columns (:func:`_pairs`), then the masks
+    (docs/dynamics.md §4, §6)."""
     anc = ancestor_mask(model)
-    up = jnp.einsum("...jk,ck->...jc", X, U)
-    down = jnp.einsum("...jk,ck->...jc", R, D)
-    return np.tile(anc, 3) * up + np.tile(anc.T - np.eye(model.n), 3) * down
+    return np.tile(anc, 3) * _pairs(X, U) + np.tile(anc.T - np.eye(model.n), 3) * _pairs(R, D)
 
 
 def _first_order_terms(
@@ -301,13 +313,13 @@ def _hessian_blocks(model: Model, w: _World, cols: list[tuple[Array, Array | Non
     Aq, Bq, Aqd = PG - ua, KSd - PB - Rw, KS - ua
     M_q = _tree_products(model, jnp.concatenate([Aq, Bq], -1), _column_vectors(cols), L,
                          jnp.concatenate(_own_blocks(w, cols)))
-    ugL = jnp.einsum("jk,...ck->...jc", ug, L)
+    ugL = _pairs(ug, L)
     zero = jnp.zeros_like(ugL)
     M_q = M_q - jnp.concatenate([anc * ugL, zero, zero], -1)
     d_q = jnp.concatenate([
         _dots(ua, a) + _dots(Rw - 0.5 * KSd, Sdot) + _dots(ug, L) + 0.5 * s,
         _dots(ua, u_qd) + _dots(Rw - 0.5 * KSd, S), _dots(ua, S)], -1)  # (..., 3n)
-    M_qd = (np.tile(anc, 2) * jnp.einsum("...jk,ck->...jc", Aqd, jnp.concatenate([Sdot, S]))
+    M_qd = (np.tile(anc, 2) * _pairs(Aqd, jnp.concatenate([Sdot, S]))
             - 0.5 * np.tile(eye, 2) * jnp.concatenate([_dots(KS, Sdot), _dots(KS, S)], -1)[..., None, :])
     M = jnp.concatenate([M_q + np.tile(eye, 3) * d_q[..., None, :],
                          jnp.concatenate([M_qd, zero], -1), jnp.concatenate([zero] * 3, -1)], -2)
