@@ -138,9 +138,10 @@ def _own_blocks(w: _World, cols: list[tuple[Array, Array | None]]) -> list[Array
 
 # From this many links the products X_j . Y_c over all pairs of joints are dots, which XLA's CPU
 # backend runs as a batched matrix product; below, k broadcast products, one fused elementwise
-# loop over the batch: at n = 2 the dot costs 1.4x, at n = 7 1.1-1.2x for the first derivatives,
-# and from n = 14 to 28 the two run alike (benchmarks/results/hessian_blocks_cpu/).
-DENSE_PRODUCTS_MIN_LINKS = 16
+# loop over the batch. On a CPU the dots cost 1.4x at n = 2 and 1.05-1.15x for the first
+# derivatives at n = 7 to 14 (the second-order passes within 10%); from 28 links the two forms
+# trade places between runs (benchmarks/results/hessian_blocks_cpu/).
+DENSE_PRODUCTS_MIN_LINKS = 32
 
 
 def _pairs(X: Array, Y: Array) -> Array:

@@ -1,16 +1,19 @@
 """The products X_j . Y_c of the derivative passes as broadcast products (elementwise) against
 dots, side by side in one process (derivatives.DENSE_PRODUCTS_MIN_LINKS set before each trace):
 
-    python benchmarks/results/hessian_blocks_cpu/products_ab.py N BATCH ROUNDS
+    python benchmarks/results/hessian_blocks_cpu/products_ab.py MODEL BATCH ROUNDS
+
+MODEL: a name of the benchmarks' model store (see ab.py; LIE_OPT_MODEL_STORE as there).
 """
-import sys, time, jax, jax.numpy as jnp, numpy as np
+import os, sys, time, jax, jax.numpy as jnp, numpy as np
 jax.config.update("jax_enable_x64", True)
 import lie_opt
 from lie_opt._src import derivatives as D
-from lie_opt.models.generators import random_chain_xml
+from benchmarks.common import ModelStore
 opts = lie_opt.compiler_options()
-n, B, rounds = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
-m = lie_opt.load_mjcf(random_chain_xml(n, seed=0))
+name, B, rounds = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+m = ModelStore(os.environ.get("LIE_OPT_MODEL_STORE")).get(name)
+n = m.n
 rng = np.random.default_rng(0)
 args = tuple(jnp.asarray(rng.uniform(-1, 1, (B, n))) for _ in range(4))
 fns = {}
@@ -26,4 +29,4 @@ for _ in range(rounds):
         t0 = time.perf_counter(); jax.block_until_ready(f(*args)); ts[k].append(time.perf_counter() - t0)
 for p in ("first", "contracted", "full"):
     e, d = (1e6 * np.median(ts[(p, t)]) / B for t in ("elem", "dense"))
-    print(f"n={n} {p:10s} elementwise {e:8.2f} us  dense {d:8.2f} us  elem/dense {e/d:.2f}x", flush=True)
+    print(f"{name} {p:10s} elementwise {e:8.4g} us  dense {d:8.4g} us  elem/dense {e/d:.2f}x", flush=True)
