@@ -15,7 +15,7 @@ with q_k: one walk for the link poses, per-link 6 x 6 terms, subtree sums and (n
 products masked by the ancestor relation, no per-link carries of derivative columns
 (docs/dynamics.md §4-§6). The second derivatives are those of the paper's body-frame recursion
 [57]-[60], each body-frame jet replaced by its world form; the full tensor is the contracted
-Hessian on each unit weight vector. Every pass has an autodiff twin in :mod:`lie_opt.autodiff`;
+Hessian of every unit weight vector, their jets in closed form, all n at once. Every pass has an autodiff twin in :mod:`lie_opt.autodiff`;
 the tests compare the two.
 """
 
@@ -440,8 +440,8 @@ def inverse_dynamics_second_derivatives(
     """The full second-derivative tensor d2tau_dx2 (n, 3n, 3n), [i, a, b] =
     d^2 tau_i / dx_a dx_b with x = concat(q, qd, qdd) (eqs. [57]-[60], docs/dynamics.md §5).
 
-    ``method="analytic"``: the contracted Hessian's terms (docs/dynamics.md §6) on each unit
-    weight vector, the world terms shared, O(n^3) flops and memory; ``"autodiff"``:
+    ``method="analytic"``: the contracted Hessian's blocks (docs/dynamics.md §6) of every unit
+    weight vector, their jets in closed form (§5), O(n^3) flops and memory; ``"autodiff"``:
     :func:`lie_opt.autodiff.inverse_dynamics_second_derivatives_autodiff`, i.e.
     ``jax.jacfwd(jax.jacfwd(tau))(x)``, which it equals. The joint-space terms are linear
     and contribute nothing. Symmetric in (a, b); the (qdd, qdd) and (qd, qdd) blocks are zero.
