@@ -378,7 +378,7 @@ def test_pair_products_in_both_forms_equal_autodiff(monkeypatch, limit):
     the full tensor of a branched tree with a slide, against autodiff."""
     monkeypatch.setattr(D, "DENSE_PRODUCTS_MIN_LINKS", limit)
     m = model("tree5").replace(damping=jnp.full(5, 0.3))
-    q, qd, qdd, lam, f = (a[0] for a in states(m.n, seed=limit))
+    q, qd, qdd, lam, f = (a[0] for a in states(m.n, seed=5))
 
     @jax.jit  # traced here, after the patch
     def both(m, q, qd, qdd, lam, f):
@@ -392,6 +392,22 @@ def test_pair_products_in_both_forms_equal_autodiff(monkeypatch, limit):
                  f"dtau/dx, limit {limit}")
     assert_close(H, H_ad, "analytic_vs_autodiff", f"lam . d2tau, limit {limit}")
     assert_close(T, T_ad, "analytic_vs_autodiff", f"d2tau, limit {limit}")
+
+
+@pytest.mark.parametrize("name", ["forest", "single_joint"])
+def test_full_tensor_of_a_forest_and_a_single_joint_equals_autodiff(name):
+    """The full tensor's closed-form jets where a link's parent twist is the world's: a forest of
+    two trees (11 joints) and a single hinge, with a tip wrench, against autodiff."""
+    m = lie_opt.models.rower() if name == "forest" else lie_opt.load_mjcf(random_chain_xml(1, seed=0))
+    q, qd, qdd, _, f = (a[0] for a in states(m.n, seed=11))
+
+    @jax.jit
+    def both(m, q, qd, qdd, f):
+        return [lie_opt.inverse_dynamics_second_derivatives(m, q, qd, qdd, f, method=k)
+                for k in ("analytic", "autodiff")]
+
+    T, T_ad = both(m, q, qd, qdd, f)
+    assert_close(T, T_ad, "analytic_vs_autodiff", f"{name} d2tau")
 
 
 @given(st.integers(0, 1000), st.integers(2, 5))

@@ -314,7 +314,7 @@ MUTATIONS: dict[str, Mutation] = {
         "return model.home + s[:, None, None] * MS + c[:, None, None] * (MS @ S)",
         "return model.home - s[:, None, None] * MS + c[:, None, None] * (MS @ S)",
         (T + "test_dynamics.py::test_joint_transforms_and_adjoints_are_the_exponentials",)),
-    "tensor_slices_reversed": Mutation(  # slice i of d2tau/dx2 from the weights e_{n-1-i}
+    "tensor_slices_reversed": Mutation(  # the unit weight's twist S_{n-1-i} in place of S_i
         S + "derivatives.py",
         "Si, Sm, Vm = S[:, None], S[None], V[None]",
         "Si, Sm, Vm = S[::-1, None], S[None], V[None]",
@@ -452,7 +452,7 @@ MUTATIONS: dict[str, Mutation] = {
         "H = t.E.T @ C @ t.E + cross + cross.T + kinematic_curvature(dyn, t, t.D_red.T @ nu, lam)",
         "H = t.E.T @ C @ t.E + cross + cross.T",
         (T + "test_problem.py::test_closed_chain_cost_hessian_shares_terms_exactly",)),
-    "first_derivatives_factor_2": Mutation(  # dtau/dq doubled
+    "first_derivatives_factor_2": Mutation(  # dtau/dx's masked products doubled
         S + "derivatives.py",
         "dtau = _tree_products(model, jnp.concatenate([PG, -PB], -1)",
         "dtau = 2.0 * _tree_products(model, jnp.concatenate([PG, -PB], -1)",

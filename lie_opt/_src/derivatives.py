@@ -15,8 +15,8 @@ with q_k: one walk for the link poses, per-link 6 x 6 terms, subtree sums and (n
 products masked by the ancestor relation, no per-link carries of derivative columns
 (docs/dynamics.md §4-§6). The second derivatives are those of the paper's body-frame recursion
 [57]-[60], each body-frame jet replaced by its world form; the full tensor is the contracted
-Hessian of every unit weight vector, their jets in closed form, all n at once. Every pass has an autodiff twin in :mod:`lie_opt.autodiff`;
-the tests compare the two.
+Hessian of every unit weight vector, their jets in closed form, all n at once. Every pass has
+an autodiff twin in :mod:`lie_opt.autodiff`; the tests compare the two.
 """
 
 from __future__ import annotations
@@ -96,6 +96,7 @@ class _World(NamedTuple):
     GV: Array  # (n, 6)       G_i V_i
     f: Array  # (n, 6)        link wrenches f_i
     Fs: Array  # (n, 6)       subtree sums of f (the RNEA wrenches F_j)
+    SF: Array  # (n, 6)       ad*_{S_j} F_j
     Gs: Array  # (n, 6, 6)    subtree sums of G (composite inertias)
     Bs: Array  # (n, 6, 6)    subtree sums of B = G ad_V + bar(G V) + ad*_V G
 
@@ -121,7 +122,8 @@ def _world_terms(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | N
     B = Y + jnp.swapaxes(Y, -1, -2) + _bar(GV)
     Fs, Gs, Bs = (_subtree_sums(model, x) for x in (f, G, B))
     a = lie.bracket(Vp, Sdot) - lie.bracket(S, A - own)
-    return _World(S=S, V=V, Sdot=Sdot, a=a, A=A, G=G, GV=GV, f=f, Fs=Fs, Gs=Gs, Bs=Bs)
+    return _World(S=S, V=V, Sdot=Sdot, a=a, A=A, G=G, GV=GV, f=f, Fs=Fs,
+                  SF=lie.ad_dual_apply(S, Fs), Gs=Gs, Bs=Bs)
 
 
 def _columns(w: _World) -> list[tuple[Array, Array | None]]:
@@ -138,9 +140,10 @@ def _own_blocks(w: _World, cols: list[tuple[Array, Array | None]]) -> list[Array
 
 # From this many links the products X_j . Y_c over all pairs of joints are dots, which XLA's CPU
 # backend runs as a batched matrix product; below, k broadcast products, one fused elementwise
-# loop over the batch. On a CPU the dots cost 1.4x at n = 2 and 1.05-1.15x for the first
-# derivatives at n = 7 to 14 (the second-order passes within 10%); from 28 links the two forms
-# trade places between runs (benchmarks/results/hessian_blocks_cpu/).
+# loop over the batch. On a CPU the dots cost 1.4x for the first derivatives and the contracted
+# Hessian at n = 2 and 1.05-1.15x for the first derivatives at n = 7 to 14 (the second-order
+# passes within 10%); from 28 links the two forms trade places between runs
+# (benchmarks/results/hessian_blocks_cpu/).
 DENSE_PRODUCTS_MIN_LINKS = 32
 
 
@@ -175,7 +178,7 @@ def _first_order_terms(
     n, dt = model.n, q.dtype
     cols = _columns(w)
     D = _own_blocks(w, cols)
-    D[0] = D[0] - lie.ad_dual_apply(w.S, w.Fs)  # q columns: -ad*_S F turns with q_k
+    D[0] = D[0] - w.SF  # q columns: -ad*_S F turns with q_k
     tau = _dots(w.S, w.Fs) + joint_space_terms(model, q, qd, qdd)
     # [j, c] = S_j . (Gs_j u_c - Bs_j w_c) where c's joint is up the tree from j, S_j . d_c
     # where it is a strict descendant (docs/dynamics.md §4).
@@ -243,7 +246,6 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     lam (n,); returns (3n, 3n)."""
     anc = ancestor_mask(model)
     S, V, G, Sdot = w.S, w.V, w.G, w.Sdot
-    cols = _columns(w)  # d Vdot_i/dx_c = u_c + ad_{w_c} V_i, d V_i/dx_c = w_c (c's joint <= i)
     Lam = anc @ (S * lam[:, None])  # (n, 6) Lam_i = sum_{j <= i} lam_j S_j, the multipliers' twist
     # (n, 6) world form of d Lam_i/dq_k (its derivative less the frame's turn ad_{S_k} Lam_i):
     # ad_{Lam_p(k)} S_k for k <= i
@@ -264,12 +266,11 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     beta = _mv(_bar(w.GV), Lam) + _mv(G, lie.bracket(Lam, V))
     ua = lie.ad_dual_apply(S, abar)
     ub = lie.ad_dual_apply(S, _subtree_sums(model, beta - qd[:, None] * ua))
-    ug = lie.ad_dual_apply(S, w.Fs)
     Rw = ub + qd[:, None] * lie.ad_dual_apply(S, ua) - lie.ad_dual_apply(V, ua)  # (n, 6) on w_c
     SXA, SV = _local_brackets(w, qd, qdd)
-    s = _dots(ua, SXA) + _dots(ub, SV) + _dots(ug, lie.bracket(S, Lam))
+    s = _dots(ua, SXA) + _dots(ub, SV) + _dots(w.SF, lie.bracket(S, Lam))  # ug = ad*_S F = SF
 
-    return _hessian_blocks(model, w, cols, _Jets(L=L, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, ug=ug))
+    return _hessian_blocks(model, w, _Jets(L=L, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s))
 
 
 def _local_brackets(w: _World, qd: Array, qdd: Array) -> tuple[Array, Array]:
@@ -280,8 +281,9 @@ def _local_brackets(w: _World, qd: Array, qdd: Array) -> tuple[Array, Array]:
 
 
 class _Jets(NamedTuple):
-    """The weight-dependent terms of one contracted Hessian (docs/dynamics.md §6), leading axis n
-    (links / joints): each (n, 6) but s (n,). ug does not depend on the weights."""
+    """The weight-dependent terms of contracted Hessians (docs/dynamics.md §6): for one weight
+    vector each (n, 6) but s (n,), the leading axis over links / joints; for several, leading
+    axes (..., n)."""
 
     L: Array  # world form of d Lam_j / dq_j
     ua: Array  # ad*_S abar, abar the subtree sums of G Lam
@@ -289,25 +291,24 @@ class _Jets(NamedTuple):
     KSd: Array  # Ks_j Sdot_j
     KS: Array  # Ks_j S_j
     s: Array  # the diagonal's local second-order term
-    ug: Array  # ad*_S F
 
 
-def _hessian_blocks(model: Model, w: _World, cols: list[tuple[Array, Array | None]],
-                    j: _Jets) -> Array:
+def _hessian_blocks(model: Model, w: _World, jets: _Jets) -> Array:
     """H = M + M^T (..., 3n, 3n) from the jets of one weight vector, or of several along the
     jets' leading axes (docs/dynamics.md §6).
 
     M's q rows: the bilinear part sum_j Lam_j'^T f_j' (f_j' = G_j u_c - B_j w_c summed over the
     links below both j's and c's joints: Gs L . u_c - Bs^T L . w_c up the tree, L_j . d_c down
     it), joint j's local terms over its strict ancestors' columns (-ua . u_c - Rw . w_c, and
-    -ug . L_c on q columns) and KSd . w_c up the tree (j included): the row vectors [Aq, Bq]
+    -ug . L_c on q columns, ug = ad*_S F) and KSd . w_c up the tree (j included): the row vectors [Aq, Bq]
     (..., n, 12) against [u_c, w_c] and L against d_c, one product over all 3n columns each, then
     the masks. On the diagonal (c = j) the local terms are removed, KSd . w halved and s / 2
     added. M's qd rows: Aqd . w_c up the tree, KS . w halved on the diagonal. M's qdd rows are
     zero."""
-    n, anc, eye = model.n, ancestor_mask(model), np.eye(model.n)
-    S, Sdot = w.S, w.Sdot
-    L, ua, Rw, KSd, KS, s, ug = j.L, j.ua, j.Rw, j.KSd, j.KS, j.s, j.ug
+    anc, eye = ancestor_mask(model), np.eye(model.n)
+    S, Sdot, ug = w.S, w.Sdot, w.SF
+    L, ua, Rw, KSd, KS, s = jets
+    cols = _columns(w)  # d Vdot_i/dx_c = u_c + ad_{w_c} V_i, d V_i/dx_c = w_c (c's joint <= i)
     (a, _), (u_qd, _), _ = cols
     PG = jnp.einsum("mab,...mb->...ma", w.Gs, L)
     PB = jnp.einsum("mba,...mb->...ma", w.Bs, L)
@@ -388,7 +389,7 @@ def _deeper(model: Model, X: Array) -> Array:
 
 def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
     """The jets of :func:`_contracted_terms` for every unit weight vector lam = e_i at once,
-    leading axes (i, link) (ug shared, (n, 6)). With lam = e_i the multipliers' twist is S_i on
+    leading axes (i, link). With lam = e_i the multipliers' twist is S_i on
     i's subtree and zero elsewhere, so every subtree sum of a weighted term is the subtree sum
     of its unweighted factor at the deeper of i and the link, applied to S_i: matrix-vector
     products per pair, no per-pair 6 x 6 products or sums (docs/dynamics.md §5)."""
@@ -400,24 +401,25 @@ def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
     Vp = V - S * qd[:, None]
     # Ks_m = ad*_{S_i} Gd + Gd ad_{S_i} with Gd the composite inertia at the deeper link.
     Gd = _deeper(model, w.Gs)
-    mv = lie._matvec  # (n, n, 6, 6) x (.., .., 6), elementwise: faster here than a batched dot
+    def mv(M: Array, v: Array) -> Array:  # (n, n, 6, 6) x (.., .., 6) by broadcast products
+        return lie.small_matmul(M, v[..., None])[..., 0]
+
     Sis = lie.bracket(Si, Sm)  # ad_{S_i} S_m
     KSd = lie.ad_dual_apply(Si, mv(Gd, Sdot[None])) + mv(Gd, lie.bracket(Si, Sdot[None]))
     KS = lie.ad_dual_apply(Si, mv(Gd, Sm)) + mv(Gd, Sis)
     ua = lie.ad_dual_apply(Sm, mv(Gd, Si))
-    # Subtree sums of beta - qd ua: (bar(G V) - G ad_V - qd ad*_S Gs) summed below the deeper
+    # Subtree sums of beta - qd ua: E = bar(G V) - G ad_V - qd ad*_S Gs summed below the deeper
     # link, applied to S_i, and for m above i the path from m to i's parent: ad*_{Vp_i - Vp_m}.
     Y = lie.ad_dual_product(V, w.G)
-    C = _subtree_sums(model, _bar(w.GV) - jnp.swapaxes(Y, -1, -2)
+    E = _subtree_sums(model, _bar(w.GV) - jnp.swapaxes(Y, -1, -2)
                       - qd[:, None, None] * lie.ad_dual_product(S, w.Gs))
     GS = _mv(w.Gs, S)
-    ub = lie.ad_dual_apply(Sm, mv(_deeper(model, C), Si)
+    ub = lie.ad_dual_apply(Sm, mv(_deeper(model, E), Si)
                            - up * lie.ad_dual_apply(Vp[:, None] - Vp[None], GS[:, None]))
-    ug = lie.ad_dual_apply(S, w.Fs)
     Rw = ub + qd[None, :, None] * lie.ad_dual_apply(Sm, ua) - lie.ad_dual_apply(Vm, ua)
     SXA, SV = _local_brackets(w, qd, qdd)
-    s = _dots(ua, SXA) + _dots(ub, SV) - sub[..., 0] * _dots(ug, Sis)  # ug . ad_{S_m} Lam_m
-    return _Jets(L=sub * Sis, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, ug=ug)
+    s = _dots(ua, SXA) + _dots(ub, SV) - sub[..., 0] * _dots(w.SF, Sis)  # SF . ad_{S_m} Lam_m
+    return _Jets(L=sub * Sis, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s)
 
 
 def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None) -> Array:
@@ -425,8 +427,7 @@ def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | 
     vector e_i (it is linear in lam); the jets of all n at once (:func:`_unit_jets`), then the
     blocks of each (docs/dynamics.md §5)."""
     w = _world_terms(model, q, qd, qdd, f_ext)
-    cols = _columns(w)
-    return _hessian_blocks(model, w, cols, _unit_jets(model, w, qd, qdd))
+    return _hessian_blocks(model, w, _unit_jets(model, w, qd, qdd))
 
 
 def inverse_dynamics_second_derivatives(
