@@ -408,8 +408,8 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_lanes.py",)),
     "pair_block_down_mask_with_diagonal": Mutation(  # R_j . d_j counted on top of the own column
         S + "derivatives.py",
-        "np.tile(anc.T - np.eye(model.n), 3) * down",
-        "np.tile(anc.T, 3) * down",
+        "np.tile(anc.T - np.eye(model.n), 3) * _pairs(R, D)",
+        "np.tile(anc.T, 3) * _pairs(R, D)",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     "segment_scan_carry_stale": Mutation(  # every link of a scanned segment sees its start
         S + "tree.py",
