@@ -474,10 +474,9 @@ def test_bad_members_do_not_spoil_a_batch(lift):
     np.testing.assert_array_equal(np.asarray(dirty.iterations)[good],
                                   np.asarray(clean.iterations)[good])
     # The far goals' solves (costs ~1e16, gradients ~1e7) amplify the two programs' rounding
-    # differences along their iterations: their values are compared to rounding only where the
-    # problem is an ordinary one.
+    # differences along their iterations: their values are compared at their own tolerances.
     _assert_pool_equals_batch(lift, starts_bad, goals_bad, durations, dirty, max_iter=30,
-                              compare=np.isin(np.arange(B), bad[1::3], invert=True))
+                              far=np.isin(np.arange(B), bad[1::3]))
 
 
 def test_the_default_on_a_cpu_is_a_pool_of_16_slots(lift):
@@ -496,15 +495,21 @@ def test_the_default_on_a_cpu_is_a_pool_of_16_slots(lift):
         assert program(63) == program(63, slots=None)
 
 
-def _assert_pool_equals_batch(problem, starts, goals, durations, batch, max_iter, compare):
+def _assert_pool_equals_batch(problem, starts, goals, durations, batch, max_iter, far):
     """A pool of 23 slots (B = 256 is no multiple of it) gives every member its own solve: the
-    vmapped batch's status and iteration count exactly, and for the members ``compare`` selects
-    its parameters, cost and history to rounding (both sides' matrices are batched
-    differently), in the caller's order."""
+    vmapped batch's status and iteration count exactly, its parameters, cost and history to
+    rounding (both sides' matrices are batched differently), in the caller's order; the members
+    ``far`` selects (ill-conditioned ones) to their own looser tolerances."""
     pool = lie_opt.solve_batch(problem, starts, goals, durations, max_iter=max_iter, slots=23)
     np.testing.assert_array_equal(np.asarray(pool.status), np.asarray(batch.status))
     np.testing.assert_array_equal(np.asarray(pool.iterations), np.asarray(batch.iterations))
-    ok = np.isfinite(np.asarray(batch.cost)) & compare
+    finite = np.isfinite(np.asarray(batch.cost))
+    for k in far.nonzero()[0][finite[far]]:
+        assert_close(np.asarray(pool.params)[k], np.asarray(batch.params)[k], "batch_vs_solo_far",
+                     f"pooled vs vmapped parameters, far member {k}")
+        assert_close(np.asarray(pool.cost)[k] / np.asarray(batch.cost)[k], 1.0,
+                     "batch_vs_solo_far_cost", f"pooled vs vmapped cost, far member {k}")
+    ok = finite & ~far
     assert_close(np.asarray(pool.params)[ok], np.asarray(batch.params)[ok], "batch_vs_solo",
                  "pooled vs vmapped parameters")
     assert_close(np.asarray(pool.cost)[ok] / np.asarray(batch.cost)[ok], np.ones(ok.sum()), "batch_vs_solo_cost",

@@ -43,6 +43,11 @@ TOL = {
     # ... while the cost is flat at the optimum: a parameter gap of 1e-7 moves it by ~|H| 1e-14,
     # so batch and solo costs agree to rounding of the quadrature sum (relative).
     "batch_vs_solo_cost": 1e-10,
+    # Goals 1e4 rad away (costs ~1e16, gradients ~1e7 at the stop): the two batched programs'
+    # rounding, amplified along 30 iterations, leaves parameters 4.5e-6 and costs 3e-10 apart
+    # (relative, under the suite's XLA options; bit for bit under XLA's defaults).
+    "batch_vs_solo_far": 1e-5,
+    "batch_vs_solo_far_cost": 1e-9,
     # The stored (exported, then compiled) solve against the same solve traced under a jit: the
     # same operations, but XLA fuses the two modules' loops differently, so each iteration's
     # rounding differs by ulps, and unconverged Newton iterations amplify them: a 1e-15 relative
