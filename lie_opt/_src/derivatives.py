@@ -300,11 +300,11 @@ def _hessian_blocks(model: Model, w: _World, jets: _Jets) -> Array:
     M's q rows: the bilinear part sum_j Lam_j'^T f_j' (f_j' = G_j u_c - B_j w_c summed over the
     links below both j's and c's joints: Gs L . u_c - Bs^T L . w_c up the tree, L_j . d_c down
     it), joint j's local terms over its strict ancestors' columns (-ua . u_c - Rw . w_c, and
-    -ug . L_c on q columns, ug = ad*_S F) and KSd . w_c up the tree (j included): the row vectors [Aq, Bq]
-    (..., n, 12) against [u_c, w_c] and L against d_c, one product over all 3n columns each, then
-    the masks. On the diagonal (c = j) the local terms are removed, KSd . w halved and s / 2
-    added. M's qd rows: Aqd . w_c up the tree, KS . w halved on the diagonal. M's qdd rows are
-    zero."""
+    -ug . L_c on q columns, ug = ad*_S F) and KSd . w_c up the tree (j included): the row
+    vectors [Aq, Bq] (..., n, 12) against [u_c, w_c] and L against d_c, one product over all 3n
+    columns each, then the masks. On the diagonal (c = j) the local terms are removed, KSd . w
+    halved and s / 2 added. M's qd rows: Aqd . w_c up the tree, KS . w halved on the diagonal.
+    M's qdd rows are zero."""
     anc, eye = ancestor_mask(model), np.eye(model.n)
     S, Sdot, ug = w.S, w.Sdot, w.SF
     L, ua, Rw, KSd, KS, s = jets
@@ -321,8 +321,9 @@ def _hessian_blocks(model: Model, w: _World, jets: _Jets) -> Array:
     d_q = jnp.concatenate([
         _dots(ua, a) + _dots(Rw - 0.5 * KSd, Sdot) + _dots(ug, L) + 0.5 * s,
         _dots(ua, u_qd) + _dots(Rw - 0.5 * KSd, S), _dots(ua, S)], -1)  # (..., 3n)
+    d_qd = jnp.concatenate([_dots(KS, Sdot), _dots(KS, S)], -1)  # (..., 2n)
     M_qd = (np.tile(anc, 2) * _pairs(Aqd, jnp.concatenate([Sdot, S]))
-            - 0.5 * np.tile(eye, 2) * jnp.concatenate([_dots(KS, Sdot), _dots(KS, S)], -1)[..., None, :])
+            - 0.5 * np.tile(eye, 2) * d_qd[..., None, :])
     M = jnp.concatenate([M_q + np.tile(eye, 3) * d_q[..., None, :],
                          jnp.concatenate([M_qd, zero], -1), jnp.concatenate([zero] * 3, -1)], -2)
     return M + jnp.swapaxes(M, -1, -2)
