@@ -367,8 +367,13 @@ MUTATIONS: dict[str, Mutation] = {
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     "unit_jets_shallower_link": Mutation(  # composite inertias at the shallower of two links
         S + "derivatives.py",
-        "anc.T[e] * X[None] + (anc - np.eye(model.n))[e] * X[:, None]",
-        "anc.T[e] * X[:, None] + (anc - np.eye(model.n))[e] * X[None]",
+        "return sub * at_m(A, v) + up * own[:, None]",
+        "return up * at_m(A, v) + sub * own[:, None]",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "unit_jets_bracket_not_negated": Mutation(  # A ad_{S_i} S_m taken as +(A ad_{S_m}) S_i
+        S + "derivatives.py",
+        "PG = -sub * at_m(GadS, S)",
+        "PG = sub * at_m(GadS, S)",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     "pair_products_dot_columns_reversed": Mutation(  # the dot form pairs row j with column -c
         S + "derivatives.py",

@@ -270,7 +270,8 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     SXA, SV = _local_brackets(w, qd, qdd)
     s = _dots(ua, SXA) + _dots(ub, SV) + _dots(w.SF, lie.bracket(S, Lam))  # ug = ad*_S F = SF
 
-    return _hessian_blocks(model, w, _Jets(L=L, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s))
+    PG, PB = _mv(w.Gs, L), _mv(jnp.swapaxes(w.Bs, -1, -2), L)
+    return _hessian_blocks(model, w, _Jets(L=L, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, PG=PG, PB=PB))
 
 
 def _local_brackets(w: _World, qd: Array, qdd: Array) -> tuple[Array, Array]:
@@ -291,6 +292,8 @@ class _Jets(NamedTuple):
     KSd: Array  # Ks_j Sdot_j
     KS: Array  # Ks_j S_j
     s: Array  # the diagonal's local second-order term
+    PG: Array  # Gs_j L_j
+    PB: Array  # Bs_j^T L_j
 
 
 def _hessian_blocks(model: Model, w: _World, jets: _Jets) -> Array:
@@ -307,11 +310,9 @@ def _hessian_blocks(model: Model, w: _World, jets: _Jets) -> Array:
     M's qdd rows are zero."""
     anc, eye = ancestor_mask(model), np.eye(model.n)
     S, Sdot, ug = w.S, w.Sdot, w.SF
-    L, ua, Rw, KSd, KS, s = jets
+    L, ua, Rw, KSd, KS, s, PG, PB = jets
     cols = _columns(w)  # d Vdot_i/dx_c = u_c + ad_{w_c} V_i, d V_i/dx_c = w_c (c's joint <= i)
     (a, _), (u_qd, _), _ = cols
-    PG = jnp.einsum("mab,...mb->...ma", w.Gs, L)
-    PB = jnp.einsum("mba,...mb->...ma", w.Bs, L)
     Aq, Bq, Aqd = PG - ua, KSd - PB - Rw, KS - ua
     M_q = _tree_products(model, jnp.concatenate([Aq, Bq], -1), _column_vectors(cols), L,
                          jnp.concatenate(_own_blocks(w, cols)))
@@ -380,47 +381,57 @@ def inverse_dynamics_contracted_hessian(
 
 
 # ----------------------------------------------------------------------------- second order
-def _deeper(model: Model, X: Array) -> Array:
-    """X at the deeper of two related links, zero for unrelated ones: (n, ...) -> (n, n, ...),
-    [i, m] = X_m where m is in i's subtree (i included), X_i where m is a strict ancestor of i."""
-    anc = ancestor_mask(model)
-    e = (...,) + (None,) * (X.ndim - 1)
-    return anc.T[e] * X[None] + (anc - np.eye(model.n))[e] * X[:, None]
-
-
 def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
     """The jets of :func:`_contracted_terms` for every unit weight vector lam = e_i at once,
     leading axes (i, link). With lam = e_i the multipliers' twist is S_i on
     i's subtree and zero elsewhere, so every subtree sum of a weighted term is the subtree sum
-    of its unweighted factor at the deeper of i and the link, applied to S_i: matrix-vector
-    products per pair, no per-pair 6 x 6 products or sums (docs/dynamics.md §5)."""
+    of its unweighted factor at the deeper of i and the link, applied to S_i (docs/dynamics.md
+    §5). Each such product is a per-link 6 x 6 matrix times a per-link vector, the matrix at m
+    (m in i's subtree) or at i (m a strict ancestor of i); a pair's bracket ad_{S_i} x_m moves
+    onto the matrix, A ad_{S_i} x_m = -(A ad_{x_m}) S_i: no per-pair 6 x 6 matrices."""
     anc = ancestor_mask(model)
     sub = anc.T[..., None]  # [i, m]: m in i's subtree
     up = (anc - np.eye(model.n))[..., None]  # [i, m]: m a strict ancestor of i
-    S, V, Sdot = w.S, w.V, w.Sdot
+    S, V, Sdot, Gs = w.S, w.V, w.Sdot, w.Gs
     Si, Sm, Vm = S[:, None], S[None], V[None]
     Vp = V - S * qd[:, None]
-    # Ks_m = ad*_{S_i} Gd + Gd ad_{S_i} with Gd the composite inertia at the deeper link.
-    Gd = _deeper(model, w.Gs)
-    def mv(M: Array, v: Array) -> Array:  # (n, n, 6, 6) x (.., .., 6) by broadcast products
-        return lie.small_matmul(M, v[..., None])[..., 0]
 
+    def at_m(A: Array, v: Array) -> Array:  # [i, m] = A_m v_i: (n, 6, 6) x (n, 6) -> (n, n, 6)
+        return lie.small_matmul(A[None], v[:, None, :, None])[..., 0]
+
+    def at_i(A: Array, v: Array) -> Array:  # [i, m] = A_i v_m
+        return lie.small_matmul(A[:, None], v[None, :, :, None])[..., 0]
+
+    def deeper(A: Array, v: Array, of: str) -> Array:  # A at the deeper link times v_i or v_m
+        own = _mv(A, v)
+        if of == "i":
+            return sub * at_m(A, v) + up * own[:, None]
+        return sub * own[None] + up * at_i(A, v)
+
+    def times_ad(A: Array, x: Array) -> Array:  # (n, 6, 6) A_k ad_{x_k}
+        return jnp.einsum("nab,nbc->nac", A, lie.ad(x))
+
+    # Ks_m = ad*_{S_i} Gd + Gd ad_{S_i} with Gd the composite inertia at the deeper link.
+    GadS = times_ad(Gs, S)
+    PG = -sub * at_m(GadS, S)  # Gs_m L_im, L_im = ad_{S_i} S_m on i's subtree
     Sis = lie.bracket(Si, Sm)  # ad_{S_i} S_m
-    KSd = lie.ad_dual_apply(Si, mv(Gd, Sdot[None])) + mv(Gd, lie.bracket(Si, Sdot[None]))
-    KS = lie.ad_dual_apply(Si, mv(Gd, Sm)) + mv(Gd, Sis)
-    ua = lie.ad_dual_apply(Sm, mv(Gd, Si))
+    KSd = (lie.ad_dual_apply(Si, deeper(Gs, Sdot, "m"))
+           - sub * at_m(times_ad(Gs, Sdot), S) + up * at_i(GadS, Sdot))
+    KS = lie.ad_dual_apply(Si, deeper(Gs, S, "m")) + PG + up * at_i(GadS, S)
+    ua = lie.ad_dual_apply(Sm, deeper(Gs, S, "i"))
     # Subtree sums of beta - qd ua: E = bar(G V) - G ad_V - qd ad*_S Gs summed below the deeper
     # link, applied to S_i, and for m above i the path from m to i's parent: ad*_{Vp_i - Vp_m}.
     Y = lie.ad_dual_product(V, w.G)
     E = _subtree_sums(model, _bar(w.GV) - jnp.swapaxes(Y, -1, -2)
-                      - qd[:, None, None] * lie.ad_dual_product(S, w.Gs))
-    GS = _mv(w.Gs, S)
-    ub = lie.ad_dual_apply(Sm, mv(_deeper(model, E), Si)
+                      - qd[:, None, None] * lie.ad_dual_product(S, Gs))
+    GS = _mv(Gs, S)
+    ub = lie.ad_dual_apply(Sm, deeper(E, S, "i")
                            - up * lie.ad_dual_apply(Vp[:, None] - Vp[None], GS[:, None]))
     Rw = ub + qd[None, :, None] * lie.ad_dual_apply(Sm, ua) - lie.ad_dual_apply(Vm, ua)
     SXA, SV = _local_brackets(w, qd, qdd)
     s = _dots(ua, SXA) + _dots(ub, SV) - sub[..., 0] * _dots(w.SF, Sis)  # SF . ad_{S_m} Lam_m
-    return _Jets(L=sub * Sis, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s)
+    PB = -sub * at_m(times_ad(jnp.swapaxes(w.Bs, -1, -2), S), S)  # Bs_m^T L_im
+    return _Jets(L=sub * Sis, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, PG=PG, PB=PB)
 
 
 def _second_order(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None) -> Array:
