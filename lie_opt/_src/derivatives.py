@@ -270,7 +270,7 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     SXA, SV = _local_brackets(w, qd, qdd)
     s = _dots(ua, SXA) + _dots(ub, SV) + _dots(w.SF, lie.bracket(S, Lam))  # ug = ad*_S F = SF
 
-    PG, PB = _mv(w.Gs, L), _mv(jnp.swapaxes(w.Bs, -1, -2), L)
+    PG, PB = jnp.einsum("mab,mb->ma", w.Gs, L), jnp.einsum("mba,mb->ma", w.Bs, L)
     return _hessian_blocks(model, w, _Jets(L=L, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, PG=PG, PB=PB))
 
 
@@ -409,7 +409,7 @@ def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
         return sub * own[None] + up * at_i(A, v)
 
     def times_ad(A: Array, x: Array) -> Array:  # (n, 6, 6) A_k ad_{x_k}
-        return jnp.einsum("nab,nbc->nac", A, lie.ad(x))
+        return lie.small_matmul(A, lie.ad(x))
 
     # Ks_m = ad*_{S_i} Gd + Gd ad_{S_i} with Gd the composite inertia at the deeper link.
     GadS = times_ad(Gs, S)
