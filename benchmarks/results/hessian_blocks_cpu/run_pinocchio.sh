@@ -1,11 +1,13 @@
 #!/bin/bash
-# usage: bash benchmarks/results/hessian_blocks_cpu/run_pinocchio.sh   (from the repository root)
-# bench_derivatives.py with Pinocchio's C++ loop side by side, on this tree.
+# usage: bash benchmarks/results/hessian_blocks_cpu/run_pinocchio.sh [OUTDIR]   (from the repository root)
+# bench_derivatives.py with Pinocchio's C++ loop side by side, on this tree; the JSONs go to
+# OUTDIR (default: this folder).
 set -eu
+OUT=${1:-benchmarks/results/hessian_blocks_cpu}
 for spec in "--ns 2 7 14 28 --batch 1024 --robots panda" "--ns 64 --batch 64"; do
   echo "=== $spec ($(date -u +%FT%TZ))"
   python benchmarks/bench_derivatives.py $spec --repeats 5 --max-loop-autodiff 2 \
     --max-autodiff-tensor 7 --compiler-options lie_opt \
-    --out benchmarks/results/hessian_blocks_cpu/derivatives_$(echo $spec | cut -d' ' -f2).json \
+    --out $OUT/derivatives_$(echo $spec | cut -d' ' -f2).json \
     2>&1 | grep -v "^W0000\|^I0000\|Warn"
 done
