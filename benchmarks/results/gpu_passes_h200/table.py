@@ -1,17 +1,22 @@
-"""Print this folder's tables from its JSON files: python benchmarks/results/gpu_passes_h200/table.py
+"""Print a results folder's tables from its JSON files:
 
-One table per dtype of the jit(vmap) passes (vmap_*.json) with each pass's states per second, XLA's
+    python benchmarks/results/gpu_passes_h200/table.py [FOLDER CARD]
+
+(default: this folder, CARD h200; CARD h100 for one NVIDIA H100 SXM). One table per dtype of the jit(vmap) passes (vmap_*.json) with each pass's states per second, XLA's
 FLOP and byte counts per state and what they come to against the H200's limits, the rate at which
 reading the inputs and writing the outputs alone would fill the memory bandwidth; then the fused
 Pallas kernels (the other JSONs) against the vmap timed beside them.
 """
 
 import json
+import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-BANDWIDTH = 4.8e12  # B/s, H200 HBM3e (vendor's datasheet)
-PEAK = {"float64": 34e12, "float32": 67e12}  # FLOP/s without tensor cores (vendor's datasheet)
+HERE = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parent
+CARD = sys.argv[2] if len(sys.argv) > 2 else "h200"
+# HBM bandwidth (B/s) and FLOP/s without tensor cores, from the vendors' datasheets
+BANDWIDTH = {"h200": 4.8e12, "h100": 3.35e12}[CARD]
+PEAK = {"float64": 34e12, "float32": 67e12}
 NAMES = {"random_chain_2": "n = 2", "random_chain_7": "n = 7", "random_chain_14": "n = 14",
          "robot_panda": "Panda (n = 9)", "random_chain_28": "n = 28", "random_chain_64": "n = 64"}
 PASSES = ("id", "first", "contracted", "full")
@@ -31,7 +36,7 @@ def vmap_table(dtype: str) -> None:
     got = {(r["model"], r["quantity"]): r for r in rows(f"vmap_{dtype}_B*.json")}
     print(f"\n{dtype}, jit(vmap):\n")
     print("| model | pass | B | states/s | XLA FLOP/state | XLA bytes/state | GB/s (% of 4.8 TB/s) "
-          "| % of FLOP peak | in + out B/state | % of in + out rate | compile |")
+          "| % of FLOP peak | in + out B/state | % of in + out rate | compile |".replace("4.8", f"{BANDWIDTH / 1e12:.3g}"))
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for quantity in PASSES:
         for model, label in NAMES.items():
@@ -46,6 +51,8 @@ def vmap_table(dtype: str) -> None:
 
 
 def fused_table() -> None:
+    if not rows("[icf][dio]*_b*.json"):
+        return
     print("\nfused_vmap (Pallas) beside jit(vmap), batch 65,536, medians:\n")
     print("| model | pass | dtype | lane ops | vmap | fused | x | fused states/s | compile vmap / fused |")
     print("|---|---|---|---:|---:|---:|---:|---:|---|")
