@@ -411,7 +411,7 @@ def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
     def times_ad(A: Array, x: Array) -> Array:  # (n, 6, 6) A_k ad_{x_k}
         return lie.small_matmul(A, lie.ad(x))
 
-    # Ks_m = ad*_{S_i} Gd + Gd ad_{S_i} with Gd the composite inertia at the deeper link.
+    # Ks_im = ad*_{S_i} Gs_d + Gs_d ad_{S_i}, Gs_d the composite inertia at the deeper of i, m.
     GadS = times_ad(Gs, S)
     PG = -sub * at_m(GadS, S)  # Gs_m L_im, L_im = ad_{S_i} S_m on i's subtree
     Sis = lie.bracket(Si, Sm)  # ad_{S_i} S_m

@@ -5,7 +5,7 @@ shapes (jit(vmap) over a batch, lie_opt's compiler options, alternating calls).
     PYTHONPATH=. python benchmarks/results/unit_jets_cpu/assembly.py N BATCH ROUNDS
 
 Variants, each for every unit weight vector i (leading axis n): "assembly" is the code's form
-(lie_opt._src.derivatives._hessian_blocks after the jets: products over all 3n columns, masked,
+(the derivatives module's Hessian blocks after the jets: products over all 3n columns, masked,
 concatenated, plus the transpose); "no transpose" stops at M; "products" returns the four
 products only; "dense" are the same three with the products as dots (einsum); "where" selects
 the up / down products with jnp.where instead of multiplying by the masks; "blocks" forms the
@@ -22,7 +22,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import lie_opt  # noqa: E402
-from lie_opt._src import lie  # noqa: E402
+from lie_opt import lie  # noqa: E402
 
 n, B, rounds = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 anc = np.tril(np.ones((n, n)))  # a chain: joint k is up the tree from j iff k <= j
