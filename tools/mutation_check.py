@@ -365,15 +365,20 @@ MUTATIONS: dict[str, Mutation] = {
         "lie.ad_dual_apply(Vp[:, None] - Vp[None], GS[:, None])",
         "lie.ad_dual_apply(Vp[None] - Vp[:, None], GS[:, None])",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
-    "unit_jets_shallower_link": Mutation(  # composite inertias at the shallower of two links
+    "unit_jets_shallower_link": Mutation(  # for m above i, A_m v_m in place of A_i v_i
         S + "derivatives.py",
-        "return sub * at_m(A, v) + up * own[:, None]",
-        "return up * at_m(A, v) + sub * own[:, None]",
+        "return at_m(A, v) + up * own[:, None]",
+        "return at_m(A, v) + up * own[None]",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     "unit_jets_bracket_not_negated": Mutation(  # A ad_{S_i} S_m taken as +(A ad_{S_m}) S_i
         S + "derivatives.py",
-        "PG = -sub * at_m(GadS, S)",
-        "PG = sub * at_m(GadS, S)",
+        "PG = -at_m(GadS, S)",
+        "PG = at_m(GadS, S)",
+        (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "unit_jets_pairs_transposed": Mutation(  # the pairs' values spread onto (m, i) instead of (i, m)
+        S + "derivatives.py",
+        "slot[pairs] = np.arange(len(pairs[0]))",
+        "slot[pairs[::-1]] = np.arange(len(pairs[0]))",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
     "pair_products_dot_columns_reversed": Mutation(  # the dot form pairs row j with column -c
         S + "derivatives.py",

@@ -387,37 +387,46 @@ def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
     i's subtree and zero elsewhere, so every subtree sum of a weighted term is the subtree sum
     of its unweighted factor at the deeper of i and the link, applied to S_i (docs/dynamics.md
     §5). Each such product is a per-link 6 x 6 matrix times a per-link vector, the matrix at m
-    (m in i's subtree) or at i (m a strict ancestor of i); a pair's bracket ad_{S_i} x_m moves
-    onto the matrix, A ad_{S_i} x_m = -(A ad_{x_m}) S_i: no per-pair 6 x 6 matrices."""
-    anc = ancestor_mask(model)
+    (m in i's subtree) or at i (m a strict ancestor of i), taken on those pairs only; a pair's
+    bracket ad_{S_i} x_m moves onto the matrix, A ad_{S_i} x_m = -(A ad_{x_m}) S_i: no per-pair
+    6 x 6 matrices."""
+    anc, n = ancestor_mask(model), model.n
     sub = anc.T[..., None]  # [i, m]: m in i's subtree
-    up = (anc - np.eye(model.n))[..., None]  # [i, m]: m a strict ancestor of i
+    up = (anc - np.eye(n))[..., None]  # [i, m]: m a strict ancestor of i
+    in_subtree, above = np.nonzero(anc.T), np.nonzero(anc - np.eye(n))  # those pairs (i, m)
     S, V, Sdot, Gs = w.S, w.V, w.Sdot, w.Gs
     Si, Sm, Vm = S[:, None], S[None], V[None]
     Vp = V - S * qd[:, None]
 
-    def at_m(A: Array, v: Array) -> Array:  # [i, m] = A_m v_i: (n, 6, 6) x (n, 6) -> (n, n, 6)
-        return lie.small_matmul(A[None], v[:, None, :, None])[..., 0]
+    def on_pairs(vals: Array, pairs: tuple) -> Array:  # (P, 6) on pairs -> (n, n, 6), 0 elsewhere
+        slot = np.full((n, n), len(pairs[0]))
+        slot[pairs] = np.arange(len(pairs[0]))
+        return jnp.concatenate([vals, jnp.zeros((1,) + vals.shape[1:], vals.dtype)])[slot]
 
-    def at_i(A: Array, v: Array) -> Array:  # [i, m] = A_i v_m
-        return lie.small_matmul(A[:, None], v[None, :, :, None])[..., 0]
+    def at_m(A: Array, v: Array) -> Array:  # [i, m] = A_m v_i for m in i's subtree, else 0
+        i, m = in_subtree
+        return on_pairs(lie.small_matmul(A[m], v[i][..., None])[..., 0], in_subtree)
+
+    def at_i(A: Array, v: Array) -> Array:  # [i, m] = A_i v_m for m above i, else 0
+        i, m = above
+        return on_pairs(lie.small_matmul(A[i], v[m][..., None])[..., 0], above)
 
     def deeper(A: Array, v: Array, of: str) -> Array:  # A at the deeper link times v_i or v_m
         own = _mv(A, v)
         if of == "i":
-            return sub * at_m(A, v) + up * own[:, None]
-        return sub * own[None] + up * at_i(A, v)
+            return at_m(A, v) + up * own[:, None]
+        return sub * own[None] + at_i(A, v)
 
     def times_ad(A: Array, x: Array) -> Array:  # (n, 6, 6) A_k ad_{x_k}
         return lie.small_matmul(A, lie.ad(x))
 
     # Ks_im = ad*_{S_i} Gs_d + Gs_d ad_{S_i}, Gs_d the composite inertia at the deeper of i, m.
     GadS = times_ad(Gs, S)
-    PG = -sub * at_m(GadS, S)  # Gs_m L_im, L_im = ad_{S_i} S_m on i's subtree
+    PG = -at_m(GadS, S)  # Gs_m L_im, L_im = ad_{S_i} S_m on i's subtree
     Sis = lie.bracket(Si, Sm)  # ad_{S_i} S_m
     KSd = (lie.ad_dual_apply(Si, deeper(Gs, Sdot, "m"))
-           - sub * at_m(times_ad(Gs, Sdot), S) + up * at_i(GadS, Sdot))
-    KS = lie.ad_dual_apply(Si, deeper(Gs, S, "m")) + PG + up * at_i(GadS, S)
+           - at_m(times_ad(Gs, Sdot), S) + at_i(GadS, Sdot))
+    KS = lie.ad_dual_apply(Si, deeper(Gs, S, "m")) + PG + at_i(GadS, S)
     ua = lie.ad_dual_apply(Sm, deeper(Gs, S, "i"))
     # Subtree sums of beta - qd ua: E = bar(G V) - G ad_V - qd ad*_S Gs summed below the deeper
     # link, applied to S_i, and for m above i the path from m to i's parent: ad*_{Vp_i - Vp_m}.
@@ -430,7 +439,7 @@ def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
     Rw = ub + qd[None, :, None] * lie.ad_dual_apply(Sm, ua) - lie.ad_dual_apply(Vm, ua)
     SXA, SV = _local_brackets(w, qd, qdd)
     s = _dots(ua, SXA) + _dots(ub, SV) - sub[..., 0] * _dots(w.SF, Sis)  # SF . ad_{S_m} Lam_m
-    PB = -sub * at_m(times_ad(jnp.swapaxes(w.Bs, -1, -2), S), S)  # Bs_m^T L_im
+    PB = -at_m(times_ad(jnp.swapaxes(w.Bs, -1, -2), S), S)  # Bs_m^T L_im
     return _Jets(L=sub * Sis, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, PG=PG, PB=PB)
 
 
