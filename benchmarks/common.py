@@ -118,6 +118,20 @@ def time_fn(fn: Callable, *args, repeats: int = 7, min_repeat_s: float = 0.02, m
     return dict(compile_s=compile_s, run=_stats(samples), repeats=k, number=number, memory=memory_of(fn, *args))
 
 
+def time_alternating(fns: dict, args: tuple, rounds: int) -> dict:
+    """Seconds per call of each compiled function in ``fns`` on ``args``, the calls alternating
+    (one of each per round, so that a shared host's load falls on all alike): {key: [rounds]}."""
+    import jax
+
+    times = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(*args))
+            times[k].append(time.perf_counter() - t0)
+    return times
+
+
 def time_loop(call: Callable[[int], Any], count: int, repeats: int = 7) -> dict:
     """Time ``for i in range(count): call(i)`` (C/C++ peers) after a warm-up loop: per call =
     loop time / count, spread over ``repeats`` loops."""

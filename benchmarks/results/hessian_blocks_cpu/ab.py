@@ -22,7 +22,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import lie_opt  # noqa: E402
-from benchmarks.common import ModelStore  # noqa: E402
+from benchmarks.common import ModelStore, time_alternating  # noqa: E402
 from lie_opt._src import derivatives as new  # noqa: E402
 
 path, name, B, rounds, passes = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5:]
@@ -45,12 +45,7 @@ for k, f in fns.items():
     t0 = time.perf_counter()
     outs[k] = jax.block_until_ready(f(*args))
     compile_s[k] = time.perf_counter() - t0
-times = {k: [] for k in fns}
-for _ in range(rounds):
-    for k, f in fns.items():
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        times[k].append(time.perf_counter() - t0)
+times = time_alternating(fns, args, rounds)
 print(f"{name} (n = {model.n}), batch {B}, {rounds} rounds, {jax.devices()[0].device_kind}")
 for p in passes:
     err = max(float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(a)))

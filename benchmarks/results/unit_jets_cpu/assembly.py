@@ -13,7 +13,6 @@ the up / down products with jnp.where instead of multiplying by the masks; "bloc
 """
 
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +21,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import lie_opt  # noqa: E402
+from benchmarks.common import time_alternating  # noqa: E402
 from lie_opt import lie  # noqa: E402
 
 n, B, rounds = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
@@ -76,12 +76,7 @@ fns = {k: jax.jit(jax.vmap(f), compiler_options=opts) for k, f in variants.items
 outs = {k: jax.block_until_ready(f(*args)) for k, f in fns.items()}
 for k in ("dense", "where", "blocks"):
     assert float(jnp.max(jnp.abs(outs[k] - outs["assembly"]))) < 1e-10, k
-times = {k: [] for k in fns}
-for _ in range(rounds):
-    for k, f in fns.items():
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        times[k].append(time.perf_counter() - t0)
+times = time_alternating(fns, args, rounds)
 print(f"n = {n}, batch {B}, {rounds} rounds, per state (median):")
 for k, v in times.items():
     print(f"  {k:20s} {1e6 * np.median(v) / B:9.4g} us")
