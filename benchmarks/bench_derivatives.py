@@ -3,13 +3,15 @@
     python benchmarks/bench_derivatives.py [--quick] [--ns 2 7 14 28] [--batch B] [--repeats R]
         [--model random|planar] [--max-loop-autodiff N] [--max-autodiff-tensor N] [--no-pinocchio]
         [--chunk K] [--robots panda ...] [--compiler-options xla|lie_opt] [--analytic-walk auto|loop|scan]
-        [--out benchmarks/results/derivatives_cpu.json]
+        [--reuse-host-memory] [--out benchmarks/results/derivatives_cpu.json]
 
 ``--chunk K``: the analytic passes also mapped over chunks of K states; ``--robots``: robots of
 ``lie_opt.robots`` after the chains (rigid; Pinocchio's model from the same URDF);
 ``--compiler-options lie_opt``: every JAX row (analytic, autodiff, chunked) compiled with
 ``lie_opt.compiler_options()`` (the options of lie_opt's own solves) instead of XLA's defaults; ``--analytic-walk loop``: the
-analytic rows with their tree walks unrolled at every size (the default unrolls up to 16 links).
+analytic rows with their tree walks unrolled at every size (the default unrolls up to 16 links);
+``--reuse-host-memory``: ``lie_opt.reuse_host_memory()`` before anything runs (recorded in the
+JSON's config).
 
 Settings start from the full preset's derivatives block (--quick: the quick preset's); CPU,
 float64. The same as ``python -m benchmarks run --only derivatives --set derivatives.KEY=...``.
@@ -39,8 +41,13 @@ def main(argv=None) -> int:
     ap.add_argument("--analytic-walk", dest="analytic_walk", choices=("auto", "loop", "scan"),
                     help="the tree walk of the analytic rows (default: each model's own, 'auto')")
     ap.add_argument("--no-pinocchio", dest="pinocchio", action="store_false", default=None)
+    ap.add_argument("--reuse-host-memory", dest="reuse_host_memory", action="store_true",
+                    help="lie_opt.reuse_host_memory() first (glibc's malloc keeps freed memory)")
     ap.add_argument("--out", type=Path, default=common.REPO / "benchmarks/results/derivatives_cpu.json")
     args = vars(ap.parse_args(argv))
+    import lie_opt
+
+    reuse = lie_opt.reuse_host_memory() if args.pop("reuse_host_memory") else False
     common.setup_jax("cpu", "float64")
     from benchmarks.suites import PRESETS, derivatives
 
@@ -50,7 +57,7 @@ def main(argv=None) -> int:
                          log=lambda m: print(m, flush=True))
     what = derivatives.run(dict(cfg), ctx)["what"]
     res = dict(suite="derivatives", preset=preset, device="cpu", dtype="float64", models="mjcf", machine=ctx.machine,
-               notes=ctx.notes, config=dict(cfg, what=what), records=ctx.records)
+               notes=ctx.notes, config=dict(cfg, what=what, reuse_host_memory=reuse), records=ctx.records)
     common.write_json(out, res)
     print("\n".join(report.derivatives_table(res)) + f"\nwrote {out}")
     return 0

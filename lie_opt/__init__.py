@@ -31,6 +31,7 @@ from lie_opt._src.dynamics import gravity_torques as gravity_torques
 from lie_opt._src.dynamics import inverse_dynamics as inverse_dynamics
 from lie_opt._src.dynamics import link_poses as link_poses
 from lie_opt._src.dynamics import mass_matrix as mass_matrix
+from lie_opt._src.host import reuse_host_memory as reuse_host_memory
 from lie_opt._src.interface import Dynamics as Dynamics
 from lie_opt._src.lanes import count_lane_ops as count_lane_ops
 from lie_opt._src.lanes import fused_vmap as fused_vmap
