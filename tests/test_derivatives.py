@@ -394,6 +394,24 @@ def test_pair_products_in_both_forms_equal_autodiff(monkeypatch, limit):
     assert_close(T, T_ad, "analytic_vs_autodiff", f"d2tau, limit {limit}")
 
 
+@pytest.mark.parametrize("backends", [("cpu",), ()])  # related pairs gathered; all pairs masked
+def test_unit_jets_in_both_pair_forms_equal_autodiff(monkeypatch, backends):
+    """The full tensor with the unit jets' per-pair products on the related pairs only and on
+    all pairs, masked (the two forms GATHERED_PAIRS_BACKENDS chooses between), on a branched
+    tree with a slide and damping and on a forest of two trees, against autodiff."""
+    monkeypatch.setattr(D, "GATHERED_PAIRS_BACKENDS", backends)
+    for m in (model("tree5").replace(damping=jnp.full(5, 0.3)), lie_opt.models.rower()):
+        q, qd, qdd, _, f = (a[0] for a in states(m.n, seed=6))
+
+        @jax.jit  # traced here, after the patch
+        def both(m, q, qd, qdd, f):
+            return [lie_opt.inverse_dynamics_second_derivatives(m, q, qd, qdd, f, method=k)
+                    for k in ("analytic", "autodiff")]
+
+        T, T_ad = both(m, q, qd, qdd, f)
+        assert_close(T, T_ad, "analytic_vs_autodiff", f"d2tau, {m.n} links, backends {backends}")
+
+
 @pytest.mark.parametrize("name", ["forest", "single_joint"])
 def test_full_tensor_of_a_forest_and_a_single_joint_equals_autodiff(name):
     """The full tensor's closed-form jets where a link's parent twist is the world's: a forest of

@@ -381,19 +381,27 @@ def inverse_dynamics_contracted_hessian(
 
 
 # ----------------------------------------------------------------------------- second order
+# On these backends (the default one at trace time) the unit jets' per-pair products are taken
+# on the related pairs only, gathered and spread back with zeros: on a CPU the full tensor runs
+# 1.04-1.18x faster up to 14 links. Elsewhere they are taken over all n^2 pairs and masked: on an
+# H100 the gathered form runs at 0.73-0.90x its speed (benchmarks/results/unit_jets_cpu/).
+GATHERED_PAIRS_BACKENDS = ("cpu",)
+
+
 def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
     """The jets of :func:`_contracted_terms` for every unit weight vector lam = e_i at once,
     leading axes (i, link). With lam = e_i the multipliers' twist is S_i on
     i's subtree and zero elsewhere, so every subtree sum of a weighted term is the subtree sum
     of its unweighted factor at the deeper of i and the link, applied to S_i (docs/dynamics.md
     §5). Each such product is a per-link 6 x 6 matrix times a per-link vector, the matrix at m
-    (m in i's subtree) or at i (m a strict ancestor of i), taken on those pairs only; a pair's
-    bracket ad_{S_i} x_m moves onto the matrix, A ad_{S_i} x_m = -(A ad_{x_m}) S_i: no per-pair
-    6 x 6 matrices."""
+    (m in i's subtree) or at i (m a strict ancestor of i), on a CPU taken on those pairs only
+    (GATHERED_PAIRS_BACKENDS); a pair's bracket ad_{S_i} x_m moves onto the matrix,
+    A ad_{S_i} x_m = -(A ad_{x_m}) S_i: no per-pair 6 x 6 matrices."""
     anc, n = ancestor_mask(model), model.n
     sub = anc.T[..., None]  # [i, m]: m in i's subtree
     up = (anc - np.eye(n))[..., None]  # [i, m]: m a strict ancestor of i
     in_subtree, above = np.nonzero(anc.T), np.nonzero(anc - np.eye(n))  # those pairs (i, m)
+    gathered = jax.default_backend() in GATHERED_PAIRS_BACKENDS  # else all pairs, masked
     S, V, Sdot, Gs = w.S, w.V, w.Sdot, w.Gs
     Si, Sm, Vm = S[:, None], S[None], V[None]
     Vp = V - S * qd[:, None]
@@ -404,10 +412,14 @@ def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
         return jnp.concatenate([vals, jnp.zeros((1,) + vals.shape[1:], vals.dtype)])[slot]
 
     def at_m(A: Array, v: Array) -> Array:  # [i, m] = A_m v_i for m in i's subtree, else 0
+        if not gathered:
+            return sub * lie.small_matmul(A[None], v[:, None, :, None])[..., 0]
         i, m = in_subtree
         return on_pairs(lie.small_matmul(A[m], v[i][..., None])[..., 0], in_subtree)
 
     def at_i(A: Array, v: Array) -> Array:  # [i, m] = A_i v_m for m above i, else 0
+        if not gathered:
+            return up * lie.small_matmul(A[:, None], v[None, :, :, None])[..., 0]
         i, m = above
         return on_pairs(lie.small_matmul(A[i], v[m][..., None])[..., 0], above)
 
