@@ -11,10 +11,10 @@ import lie_opt
 
 GLIBC = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
 
-# One process: a jitted program with a 64 MiB output, the minor page faults per call before and
-# after the setting (each measured after two warm-up calls).
+# One process (the setting is process-wide and lasting): a jitted program with a 64 MiB output,
+# the minor page faults per call before and after the setting (each after two warm-up calls).
 FAULTS = """
-import resource, jax, jax.numpy as jnp, lie_opt
+import resource, jax, jax.numpy as jnp, numpy as np, lie_opt
 f = jax.jit(lambda x: x * 2.0 + 1.0)
 x = jnp.ones(8 << 20)
 def faults():
@@ -25,7 +25,7 @@ def faults():
         f(x).block_until_ready()
     return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 5
 off = faults()
-applied = lie_opt.reuse_host_memory()
+applied = lie_opt.reuse_host_memory(np.int64(512))  # any integer
 print(off, faults(), applied)
 """
 

@@ -12,6 +12,7 @@ malloc keep that memory for the next call.
 from __future__ import annotations
 
 import ctypes
+import numbers
 import sys
 
 __all__ = ["reuse_host_memory"]
@@ -37,10 +38,11 @@ def reuse_host_memory(top_pad_mib: int = 512) -> bool:
       True where the setting was applied (Linux with glibc); False where the C library has no
       such setting (nothing changed).
     """
-    if isinstance(top_pad_mib, bool) or not isinstance(top_pad_mib, int):
+    if isinstance(top_pad_mib, bool) or not isinstance(top_pad_mib, numbers.Integral):
         raise TypeError(f"top_pad_mib: expected an int (MiB), got {top_pad_mib!r}")
     if not 0 <= top_pad_mib <= _INT_MAX >> 20:
         raise ValueError(f"top_pad_mib: expected 0 to {_INT_MAX >> 20} MiB, got {top_pad_mib}")
+    top_pad_mib = int(top_pad_mib)
     if not sys.platform.startswith("linux"):
         return False
     try:
@@ -54,4 +56,5 @@ def reuse_host_memory(top_pad_mib: int = 512) -> bool:
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     settings = ((_M_ARENA_MAX, 1), (_M_MMAP_THRESHOLD, 1 << 30), (_M_TRIM_THRESHOLD, _INT_MAX),
                 (_M_TOP_PAD, top_pad_mib << 20))
-    return all(mallopt(param, value) == 1 for param, value in settings)
+    applied = [mallopt(param, value) == 1 for param, value in settings]  # each, then all
+    return all(applied)
