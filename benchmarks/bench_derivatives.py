@@ -45,10 +45,8 @@ def main(argv=None) -> int:
                     help="lie_opt.reuse_host_memory() first (glibc's malloc keeps freed memory)")
     ap.add_argument("--out", type=Path, default=common.REPO / "benchmarks/results/derivatives_cpu.json")
     args = vars(ap.parse_args(argv))
-    import lie_opt
-
-    reuse = lie_opt.reuse_host_memory() if args.pop("reuse_host_memory") else False
-    common.setup_jax("cpu", "float64")
+    reuse = args.pop("reuse_host_memory")
+    common.setup_jax("cpu", "float64", reuse_host_memory=reuse)
     from benchmarks.suites import PRESETS, derivatives
 
     out, preset = args.pop("out"), "quick" if args.pop("quick") else "full"

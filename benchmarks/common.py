@@ -24,12 +24,19 @@ REPO = Path(__file__).resolve().parent.parent
 CHAIN_SEED = 0  # random_chain_N is random_chain_xml(N, seed=CHAIN_SEED)
 
 
-def setup_jax(device: str, dtype: str):
-    """Pick the backend and float width before anything is traced; fail if the device is absent."""
+def setup_jax(device: str, dtype: str, reuse_host_memory: bool = False):
+    """Pick the backend and float width before anything is traced (and, with
+    ``reuse_host_memory``, apply ``lie_opt.reuse_host_memory()`` before JAX starts its threads);
+    fail if the device is absent or the setting cannot be applied."""
     if device == "cpu" and "jax" not in sys.modules:
         os.environ["JAX_PLATFORMS"] = "cpu"  # must precede the first import of jax
     import jax
 
+    if reuse_host_memory:
+        import lie_opt
+
+        if not lie_opt.reuse_host_memory():
+            raise SystemExit("--reuse-host-memory: not applied (the C library is not glibc)")
     jax.config.update("jax_enable_x64", dtype == "float64")
     backend = jax.default_backend()
     if (backend in ("gpu", "cuda", "rocm")) if device == "gpu" else backend == "cpu":

@@ -394,7 +394,7 @@ def test_pair_products_in_both_forms_equal_autodiff(monkeypatch, limit):
     assert_close(T, T_ad, "analytic_vs_autodiff", f"d2tau, limit {limit}")
 
 
-@pytest.mark.parametrize("backends", [("cpu",), ()])  # related pairs gathered; all pairs masked
+@pytest.mark.parametrize("backends", [(jax.default_backend(),), ()])  # gathered; all pairs masked
 def test_unit_jets_in_both_pair_forms_equal_autodiff(monkeypatch, backends):
     """The full tensor with the unit jets' per-pair products on the related pairs only and on
     all pairs, masked (the two forms GATHERED_PAIRS_BACKENDS chooses between), on a branched

@@ -4,39 +4,52 @@ buffers are not mapped and zero-filled on every call."""
 import platform
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 import lie_opt
 
 GLIBC = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
+THP = Path("/sys/kernel/mm/transparent_hugepage/enabled")
+HUGE_PAGES_ALWAYS = THP.exists() and "[always]" in THP.read_text()
 
-# One process (the setting is process-wide and lasting): a jitted program with a 64 MiB output,
-# the minor page faults per call before and after the setting (each after two warm-up calls).
-FAULTS = """
-import resource, jax, jax.numpy as jnp, numpy as np, lie_opt
-f = jax.jit(lambda x: x * 2.0 + 1.0)
-x = jnp.ones(8 << 20)
-def faults():
-    for _ in range(2):
-        f(x).block_until_ready()
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    for _ in range(5):
-        f(x).block_until_ready()
-    return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 5
-off = faults()
-applied = lie_opt.reuse_host_memory(np.int64(512))  # any integer
-print(off, faults(), applied)
+# A fresh process, with the setting first or not at all: a 48 MiB block taken from malloc, written
+# and freed, again and again; the minor page faults per round (after two) and the block's pages.
+# Without the setting each round maps the block afresh; with it the heap's memory is reused.
+ROUNDS = """
+import ctypes, resource, sys
+import numpy as np, lie_opt
+applied = lie_opt.reuse_host_memory(np.int64(512)) if sys.argv[1] == "on" else None  # any integer
+libc = ctypes.CDLL(None)
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, (ctypes.c_size_t,)
+libc.free.argtypes = (ctypes.c_void_p,)
+size = 48 << 20
+def round_():
+    block = libc.malloc(size)
+    ctypes.memset(block, 1, size)
+    libc.free(block)
+round_(); round_()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(5):
+    round_()
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 5, applied,
+      size // resource.getpagesize())
 """
 
 
+def _rounds(setting: str) -> list[str]:
+    return subprocess.run([sys.executable, "-c", ROUNDS, setting], capture_output=True, text=True,
+                          check=True).stdout.split()
+
+
 @pytest.mark.skipif(not GLIBC, reason="the setting is glibc's")
-def test_reuse_host_memory_stops_the_page_faults_of_large_buffers():
-    out = subprocess.run([sys.executable, "-c", FAULTS], capture_output=True, text=True, check=True)
-    off, on, applied = out.stdout.split()
+@pytest.mark.skipif(HUGE_PAGES_ALWAYS, reason="huge pages fault once per 2 MiB")
+def test_reuse_host_memory_reuses_freed_large_blocks():
+    (off, _, pages), (on, applied, _) = _rounds("off"), _rounds("on")
     assert applied == "True"
-    assert float(off) > 4000  # a fresh 64 MiB mapping per call: 16384 pages of 4 KiB
-    assert float(on) < float(off) / 10
+    assert float(off) > 0.5 * int(pages)  # the block mapped and zero-filled every round
+    assert float(on) < 0.05 * int(pages)
 
 
 @pytest.mark.parametrize("bad, error", [(-1, ValueError), (2048, ValueError), (1.5, TypeError),

@@ -18,15 +18,16 @@ import sys
 __all__ = ["reuse_host_memory"]
 
 # mallopt parameters of glibc's <malloc.h>.
-_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD, _M_ARENA_MAX = -1, -2, -3, -8
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD, _M_MMAP_MAX, _M_ARENA_MAX = -1, -2, -3, -4, -8
 _INT_MAX = 2**31 - 1
 
 
 def reuse_host_memory(top_pad_mib: int = 512) -> bool:
     """Have glibc's malloc serve every thread from its one main heap, serve large blocks from
-    it too, grow it ``top_pad_mib`` MiB at a time and never give freed memory back, so that the
-    buffers of a repeated CPU program are reused instead of mapped and zero-filled on every
-    call (benchmarks/results/host_memory_cpu/).
+    it too (an mmap threshold of 1 GiB, or no mappings at all where glibc refuses a threshold
+    above 32 MiB, before 2.35), grow it ``top_pad_mib`` MiB at a time and keep what is freed (up
+    to 2 GiB at its top), so that the buffers of a repeated CPU program are reused instead of
+    mapped and zero-filled on every call (benchmarks/results/host_memory_cpu/).
 
     Process-wide and lasting: memory the process frees stays with it (its resident size keeps
     its peak). Call it once, at the start, before JAX runs anything (threads that have allocated
@@ -35,8 +36,8 @@ def reuse_host_memory(top_pad_mib: int = 512) -> bool:
     Args:
       top_pad_mib: how much the heap grows beyond each request, in MiB (0 to 2047).
     Returns:
-      True where the setting was applied (Linux with glibc); False where the C library has no
-      such setting (nothing changed).
+      True where every setting was applied (Linux with glibc); False where the C library is
+      not glibc (nothing changed) or glibc refused a setting (the others applied).
     """
     if isinstance(top_pad_mib, bool) or not isinstance(top_pad_mib, numbers.Integral):
         raise TypeError(f"top_pad_mib: expected an int (MiB), got {top_pad_mib!r}")
@@ -54,7 +55,7 @@ def reuse_host_memory(top_pad_mib: int = 512) -> bool:
         return False
     mallopt = libc.mallopt
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    settings = ((_M_ARENA_MAX, 1), (_M_MMAP_THRESHOLD, 1 << 30), (_M_TRIM_THRESHOLD, _INT_MAX),
-                (_M_TOP_PAD, top_pad_mib << 20))
+    large = mallopt(_M_MMAP_THRESHOLD, 1 << 30) == 1 or mallopt(_M_MMAP_MAX, 0) == 1
+    settings = ((_M_ARENA_MAX, 1), (_M_TRIM_THRESHOLD, _INT_MAX), (_M_TOP_PAD, top_pad_mib << 20))
     applied = [mallopt(param, value) == 1 for param, value in settings]  # each, then all
-    return all(applied)
+    return large and all(applied)
