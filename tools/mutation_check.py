@@ -380,6 +380,11 @@ MUTATIONS: dict[str, Mutation] = {
         "slot[pairs] = np.arange(len(pairs[0]))",
         "slot[pairs[::-1]] = np.arange(len(pairs[0]))",
         (T + "test_derivatives.py::test_analytic_derivatives",)),
+    "unit_jets_masked_pairs_at_m_mask": Mutation(  # all-pairs form: at_m kept above i
+        S + "derivatives.py",
+        "return sub * lie.small_matmul(A[None], v[:, None, :, None])[..., 0]",
+        "return up * lie.small_matmul(A[None], v[:, None, :, None])[..., 0]",
+        (T + "test_derivatives.py::test_unit_jets_in_both_pair_forms_equal_autodiff",)),
     "unit_jets_masked_pairs_wrong_mask": Mutation(  # all-pairs form: at_i kept on i's subtree
         S + "derivatives.py",
         "return up * lie.small_matmul(A[:, None], v[None, :, :, None])[..., 0]",
