@@ -76,12 +76,7 @@ def measure(case: str, repeats: int, options_first: bool, extra: dict | None = N
         compiled[name] = lowered.compile(variants[name]) if variants[name] else lowered.compile()
         row[f"compile_s_{name}"] = time.perf_counter() - t0
     results = {k: jax.block_until_ready(c(*args)) for k, c in compiled.items()}
-    walls = {k: [] for k in compiled}
-    for _ in range(repeats):
-        for k, c in compiled.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(c(*args))
-            walls[k].append(time.perf_counter() - t0)
+    walls = common.time_alternating(compiled, args, repeats)
     for k, w in walls.items():
         row[f"run_min_s_{k}"] = min(w)
         row[f"run_median_s_{k}"] = float(np.median(w))
@@ -103,12 +98,7 @@ def _side_by_side(fn, args, repeats: int) -> dict:
         compiled[name] = lowered.compile(options) if options else lowered.compile()
         row[f"compile_s_{name}"] = time.perf_counter() - t0
         jax.block_until_ready(compiled[name](*args))
-    walls = {k: [] for k in compiled}
-    for _ in range(repeats):
-        for k, c in compiled.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(c(*args))
-            walls[k].append(time.perf_counter() - t0)
+    walls = common.time_alternating(compiled, args, repeats)
     for k, w in walls.items():
         row[f"run_min_s_{k}"] = min(w)
     return row
