@@ -1,13 +1,16 @@
-"""The README's table from the three logs here: lie_opt's time over Pinocchio's C++ loop, per pass.
+"""A README's table from run_pinocchio.sh logs: lie_opt's time over Pinocchio's C++ loop, per pass.
 
-    python benchmarks/results/pinocchio_cpu_host_memory/table.py
+    python benchmarks/results/pinocchio_cpu_host_memory/table.py [FOLDER RUN...]
+
+Each RUN is a folder under FOLDER holding a ``log_pinocchio.txt``; without arguments, this
+folder's three runs.
 """
 
 import re
+import sys
 from pathlib import Path
 
-HERE = Path(__file__).parent
-RUNS = ("on_1", "off", "on_2")
+HERE, RUNS = (Path(sys.argv[1]), sys.argv[2:]) if len(sys.argv) > 2 else (Path(__file__).parent, ("on_1", "off", "on_2"))
 UNIT = {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}
 PASSES = (("id", "rnea"), ("first", "computeRNEADerivatives"),
           ("contracted", "ComputeRNEASecondOrderDerivatives"), ("second", "ComputeRNEASecondOrderDerivatives"))
