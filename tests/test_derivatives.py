@@ -20,6 +20,7 @@ import lie_opt
 from lie_opt import autodiff as AD
 from lie_opt._src import derivatives as D
 from lie_opt._src.tree import AUTO_SCAN_THRESHOLD
+from lie_opt._src.platforms import default_platform
 from lie_opt.models.generators import branched_tree_xml, random_chain_xml
 
 from tolerances import assert_close
@@ -410,6 +411,28 @@ def test_unit_jets_in_both_pair_forms_equal_autodiff(monkeypatch, backends):
 
         T, T_ad = both(m, q, qd, qdd, f)
         assert_close(T, T_ad, "analytic_vs_autodiff", f"d2tau, {m.n} links, backends {backends}")
+
+
+def test_unit_jets_pair_form_follows_the_default_device(monkeypatch):
+    """The full tensor's pair products are gathered where JAX's default device is a CPU, also
+    where the default backend is another (a CPU chosen with jax.default_device on a GPU host),
+    and masked where the default device's platform is not in GATHERED_PAIRS_BACKENDS."""
+    m = model("tree5")
+    q, qd, qdd = (a[0] for a in states(m.n, seed=2)[:3])
+
+    def gathers() -> int:
+        second = lambda *x: lie_opt.inverse_dynamics_second_derivatives(m, *x)
+        return str(jax.make_jaxpr(second)(q, qd, qdd)).count(" gather[")
+
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert default_platform() == "gpu"
+    masked = gathers()
+    with jax.default_device(jax.devices("cpu")[0]):
+        assert default_platform() == "cpu"
+        gathered = gathers()
+    with jax.default_device("cpu"):
+        assert default_platform() == "cpu"
+    assert gathered > masked
 
 
 @pytest.mark.parametrize("name", ["forest", "single_joint"])

@@ -34,6 +34,7 @@ from .checks import check_f_ext, check_state
 from .dynamics import ancestor_mask, joint_space_terms, space_frames
 from .interface import check_derivatives
 from .model import Model
+from .platforms import default_platform
 
 __all__ = [
     "first_order",
@@ -381,10 +382,12 @@ def inverse_dynamics_contracted_hessian(
 
 
 # ----------------------------------------------------------------------------- second order
-# On these backends (the default one at trace time) the unit jets' per-pair products are taken
-# on the related pairs only, gathered and spread back with zeros: on a CPU the full tensor runs
-# 1.04-1.18x faster up to 14 links. Elsewhere they are taken over all n^2 pairs and masked: on an
-# H100 the gathered form runs at 0.73-0.90x its speed (benchmarks/results/unit_jets_cpu/).
+# On these platforms (that of JAX's default device at trace time, :func:`default_platform`: a CPU
+# chosen with jax.default_device on a GPU host counts as a CPU) the unit jets' per-pair products
+# are taken on the related pairs only, gathered and spread back with zeros: on a CPU the full
+# tensor runs 1.04-1.18x faster up to 14 links. Elsewhere they are taken over all n^2 pairs and
+# masked: on an H100 the gathered form runs at 0.73-0.90x its speed
+# (benchmarks/results/unit_jets_cpu/).
 GATHERED_PAIRS_BACKENDS = ("cpu",)
 
 
@@ -401,7 +404,7 @@ def _unit_jets(model: Model, w: _World, qd: Array, qdd: Array) -> _Jets:
     sub = anc.T[..., None]  # [i, m]: m in i's subtree
     up = (anc - np.eye(n))[..., None]  # [i, m]: m a strict ancestor of i
     in_subtree, above = np.nonzero(anc.T), np.nonzero(anc - np.eye(n))  # those pairs (i, m)
-    gathered = jax.default_backend() in GATHERED_PAIRS_BACKENDS  # else all pairs, masked
+    gathered = default_platform() in GATHERED_PAIRS_BACKENDS  # else all pairs, masked
     S, V, Sdot, Gs = w.S, w.V, w.Sdot, w.Gs
     Si, Sm, Vm = S[:, None], S[None], V[None]
     Vp = V - S * qd[:, None]

@@ -28,6 +28,7 @@ from jax.extend import core as jcore
 
 from .checks import check_count
 from .model import Model
+from .platforms import default_platform
 
 __all__ = ["fused_vmap", "BACKENDS", "trace_state_program", "evaluate_lanes", "count_lane_ops"]
 
@@ -547,15 +548,12 @@ def _run_pallas(program: StateProgram, lp: _LaneProgram, flat_args: list[Array],
 
 
 def _platform(args: Sequence[Array]) -> str:
-    """The platform the arguments live on: a concrete array's device, else JAX's default device
-    (``jax.default_device``), else its default backend (under jit, where arguments are traced)."""
+    """The platform the arguments live on: a concrete array's device, else that of JAX's default
+    device (:func:`default_platform`; under jit, where arguments are traced)."""
     for a in args:
         if not isinstance(a, jax.core.Tracer) and hasattr(a, "devices"):
             return next(iter(a.devices())).platform
-    device = jax.config.jax_default_device
-    if device is not None:
-        return device if isinstance(device, str) else device.platform
-    return jax.default_backend()
+    return default_platform()
 
 
 def _triton_params(num_warps: int):

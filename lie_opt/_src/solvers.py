@@ -24,6 +24,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .cache import stored_jit
 from .interface import check_derivatives
+from .platforms import default_platform
 from .checks import as_int, check_count, check_nonnegative
 from .problem import HESSIANS, MinEffortProblem
 from .pytree import pytree_dataclass, replace
@@ -550,14 +551,6 @@ def _check_slots(slots) -> int | str | None:
     return int(slots)
 
 
-def _default_platform() -> str:
-    """The platform of JAX's default device (``jax.default_device`` included)."""
-    device = jax.config.jax_default_device
-    if device is None:
-        return jax.default_backend()
-    return device if isinstance(device, str) else device.platform
-
-
 def _resolved_slots(slots: int | str | None, platform: str, per_device: int) -> int | None:
     """``slots="auto"``: :data:`CPU_SLOTS` on a CPU where a device's share of the batch is at
     least :data:`CPU_POOL_FROM`, else None (the vmapped batch); other values as they are."""
@@ -737,7 +730,7 @@ def solve_batch(
     if durations.shape != (B,):
         raise ValueError(f"durations: expected shape ({B},), got {durations.shape}")
     if devices is None:
-        slots = _resolved_slots(slots, _default_platform(), B)
+        slots = _resolved_slots(slots, default_platform(), B)
         with _precision(matmul_precision):
             *out, history = _batched_arrays(
                 problem, starts, goals, durations, gtol, atol, method=method,
