@@ -73,6 +73,20 @@ def test_fused_passes_equal_the_vmapped_passes_and_their_autodiff_twins(name):
     assert_close(H, ref, "analytic_vs_autodiff")
 
 
+def test_fused_full_tensor_on_the_cpu_equals_autodiff():
+    """The full tensor as a lane program where its pair products are gathered (the CPU's form,
+    constant-index gathers), on the two-link arm, against the vmap and autodiff."""
+    m = model("two_link")
+    q, qd, qdd, _ = batch(m.n, 5)
+    second = lambda mm, *s: lie_opt.inverse_dynamics_second_derivatives(mm, *s)
+    program = str(jax.make_jaxpr(functools.partial(second, m))(q[0], qd[0], qdd[0]))
+    assert " gather[" in program  # the gathered form is the one traced
+    T = jax.jit(lie_opt.fused_vmap(second, m, backend="xla"))(q, qd, qdd)
+    assert_close(T, jax.vmap(functools.partial(second, m))(q, qd, qdd), "lanes_vs_vmap")
+    ref = jax.vmap(lambda *s: AD.inverse_dynamics_second_derivatives_autodiff(m, *s))(q, qd, qdd)
+    assert_close(T, ref, "analytic_vs_autodiff")
+
+
 @pytest.mark.parametrize("name,kernel_ops", [("chain4", 1024), ("tree", 1024), ("chain4", 300)])
 def test_pallas_kernel_in_the_interpreter_equals_the_vmapped_pass(name, kernel_ops):
     # 37 states in blocks of 16: three programs, the last one padded; kernel_ops=300 cuts each
@@ -157,6 +171,9 @@ def test_bad_arguments_name_the_argument():
         lie_opt.fused_vmap(id3, m)(q, qd, qdd[:2])
     with pytest.raises(TypeError, match="model"):  # a traced model cannot be folded in
         jax.jit(lambda mm, *s: lie_opt.fused_vmap(id3, mm)(*s))(m, q, qd, qdd)
+    picked = lambda mm, a: a[jnp.stack([(a[0] > 0).astype(jnp.int32), 0])]
+    with pytest.raises(NotImplementedError, match="gather with state-dependent indices"):
+        lie_opt.fused_vmap(picked, m)(q)
     looped = lambda mm, a: jax.lax.fori_loop(0, 3, lambda i, x: x * a, a)
     with pytest.raises(NotImplementedError, match="scan.*no lane form"):
         lie_opt.fused_vmap(looped, m)(q)
@@ -179,6 +196,10 @@ def _primitive_cases():
         "three_way_select": lambda x: jax.lax.select_n(jnp.clip(x, 0, 2).astype(jnp.int32), x, -x, x * x),
         "integer_division_and_bit_operations": ints,
         "reduce_sum_and_broadcast": lambda x: x.reshape(2, 3).sum(0)[None, :] * jnp.ones((2, 1)),
+        "gather_of_rows": lambda x: x.reshape(3, 2)[np.array([[2, 0], [1, 1]])],
+        "gather_out_of_bounds_filled_or_clipped": lambda x: (
+            jnp.take(x, np.array([0, 5, 7, 12]), mode="fill", fill_value=-1.5)
+            + jnp.take(x, np.array([2, 9, 1, 30]), mode="clip")),
         "elementwise": lambda x: jnp.sin(x) * jnp.cos(x) + jnp.square(x) - x / (1 + x * x) + x**3,
     }
 

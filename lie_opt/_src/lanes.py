@@ -255,6 +255,25 @@ def _filled(like: Entries, axis: int, count: int, value: Entry) -> Entries:
     return out
 
 
+def _gather(x: Entries, indices: Entries, params: dict, out_aval) -> Entries:
+    """``lax.gather`` with constant indices on entry arrays: the gather run on the entries'
+    positions (1-based, 0 where an index falls outside, the fill of ``mode="fill"``), then the
+    entries taken from those positions, the fill where none."""
+    if not all(_const(i) for i in indices.flat):
+        raise NotImplementedError("fused_vmap: gather with state-dependent indices has no lane form")
+    idx = indices.astype(np.int64)
+    with jax.ensure_compile_time_eval():
+        run = lambda operand, **kw: np.asarray(
+            lax.gather_p.bind(jnp.asarray(operand), jnp.asarray(idx), **dict(params, **kw)))
+        pos = run(np.arange(1, x.size + 1).reshape(x.shape), fill_value=0)
+        fill = run(np.zeros(x.shape, out_aval.dtype))  # what an index outside the operand reads
+    flat = x.reshape(-1)
+    out = np.empty(pos.shape, object)
+    for k in np.ndindex(pos.shape):
+        out[k] = flat[pos[k] - 1] if pos[k] else fill[k]
+    return out
+
+
 def _structural(name: str, params: dict, args: list[Entries], out_aval) -> Entries | None:
     """Shape-only primitives on entry arrays; None if ``name`` is not one of them."""
     x = args[0] if args else None
@@ -295,6 +314,8 @@ def _structural(name: str, params: dict, args: list[Entries], out_aval) -> Entri
         sizes = params["slice_sizes"]
         starts = [min(max(int(s), 0), d - z) for s, d, z in zip(starts, x.shape, sizes)]
         return x[tuple(slice(s, s + z) for s, z in zip(starts, sizes))]
+    if name == "gather":
+        return _gather(x, args[1], params, out_aval)
     if name == "reduce_sum":
         axes = tuple(params["axes"])
         zero = np.zeros((), out_aval.dtype)[()]
