@@ -32,7 +32,9 @@ from benchmarks.bench_passes import PASSES, pass_fn  # noqa: E402
 
 # trace events of the runtime around the operations (and Python's, "$..."), not operations
 RUNTIME = ("ThunkExecutor", "SlinkyThreadPool", "Pjit", "Await", "PjRt", "Execute", "cuLaunch",
-           "cudaLaunch", "cuStream", "cuEvent", "cuMem", "cuCtx", "cudaMem", "cudaStream", "cudaEvent")
+           "cudaLaunch", "cuStream", "cuEvent", "cuMem", "cuCtx", "cudaMem", "cudaStream", "cudaEvent",
+           "cuGraph", "command_buffer", "XLA GPU module", "UNKNOWN", "GetEvent", "Build buffer",
+           "BUFFER_FLUSH")
 
 
 def operation_times(trace_dir: Path) -> tuple[collections.Counter, collections.Counter]:
@@ -49,9 +51,12 @@ def operation_times(trace_dir: Path) -> tuple[collections.Counter, collections.C
 
 
 def result_shapes(hlo: str) -> dict[str, str]:
-    """{instruction name: result shape} of the entry computation's instructions."""
+    """{instruction name: result shape} of the entry computation's instructions, each also under
+    its kernel's name on a GPU (``loop_add_fusion.7`` as ``loop_add_fusion_7``)."""
     entry = hlo[hlo.index("\nENTRY"):]
-    return {m[1]: m[2] for m in re.finditer(r"^\s*(?:ROOT )?%([\w.\-]+) = (\S+\]|\([^)]*\))", entry, re.M)}
+    found = re.finditer(r"^\s*(?:ROOT )?%([\w.\-]+) = (\([^)]*\)|\S+?\])", entry, re.M)
+    shapes = {m[1]: re.sub(r"\{[^}]*\}", "", m[2]) for m in found}  # layouts dropped
+    return {**{k.replace(".", "_"): v for k, v in shapes.items()}, **shapes}
 
 
 def main(argv=None) -> int:
