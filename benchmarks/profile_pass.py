@@ -10,7 +10,8 @@ float64. Prints the wall time per state of one call, then the ``top`` operations
 microseconds per state (summed over the calls, divided by calls x batch), how many times per
 call it ran, its share of the summed operation time and its result's shape in the compiled HLO.
 On a CPU the operations of one call may run on several threads at once, so their sum can pass
-the wall time. The trace is written under a temporary folder and read back (its perfetto JSON).
+the wall time. The trace is written under a temporary folder and its events read back (the
+``*.trace.json.gz`` that ``jax.profiler.trace`` writes); the runtimes' own events are left out.
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ from benchmarks import common  # noqa: E402
 from benchmarks.bench_passes import PASSES, pass_fn  # noqa: E402
 
 # trace events of the runtime around the operations (and Python's, "$..."), not operations
-RUNTIME = ("ThunkExecutor", "SlinkyThreadPool", "Pjit", "Await", "PjRt", "Execute", "cuLaunch",
+RUNTIME = ("ThunkExecutor", "SlinkyThreadPool", "ThreadpoolListener", "Pjit", "Await", "PjRt",
+           "Execute", "ParseArguments", "Handle inputs", "AllocateOutputBuffers", "Wait for",
+           "PythonRefManager", "cuLaunch",
            "cudaLaunch", "cuStream", "cuEvent", "cuMem", "cuCtx", "cudaMem", "cudaStream", "cudaEvent",
            "cuGraph", "command_buffer", "XLA GPU module", "UNKNOWN", "GetEvent", "Build buffer",
            "BUFFER_FLUSH")
@@ -44,9 +47,10 @@ def operation_times(trace_dir: Path) -> tuple[collections.Counter, collections.C
     total: collections.Counter = collections.Counter()
     count: collections.Counter = collections.Counter()
     for e in json.load(gzip.open(path))["traceEvents"]:
-        if e.get("ph") == "X" and not (e["name"].startswith("$") or any(r in e["name"] for r in RUNTIME)):
-            total[e["name"]] += e["dur"]
-            count[e["name"]] += 1
+        name = e.get("name", "")
+        if e.get("ph") == "X" and not (name.startswith(("$", "end: ")) or any(r in name for r in RUNTIME)):
+            total[name] += e["dur"]
+            count[name] += 1
     return total, count
 
 
@@ -83,7 +87,7 @@ def main(argv=None) -> int:
     for _ in range(3):
         jax.block_until_ready(compiled(*X))
     with tempfile.TemporaryDirectory() as tmp:
-        with jax.profiler.trace(tmp, create_perfetto_trace=True):
+        with jax.profiler.trace(tmp):
             t0 = time.perf_counter()
             for _ in range(args.calls):
                 jax.block_until_ready(compiled(*X))

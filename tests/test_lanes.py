@@ -77,14 +77,16 @@ def test_fused_full_tensor_on_the_cpu_equals_autodiff():
     """The full tensor as a lane program where its pair products are gathered (the CPU's form,
     constant-index gathers), on the two-link arm, against the vmap and autodiff."""
     m = model("two_link")
-    q, qd, qdd, _ = batch(m.n, 5)
     second = lambda mm, *s: lie_opt.inverse_dynamics_second_derivatives(mm, *s)
-    program = str(jax.make_jaxpr(functools.partial(second, m))(q[0], qd[0], qdd[0]))
-    assert " gather[" in program  # the gathered form is the one traced
-    T = jax.jit(lie_opt.fused_vmap(second, m, backend="xla"))(q, qd, qdd)
-    assert_close(T, jax.vmap(functools.partial(second, m))(q, qd, qdd), "lanes_vs_vmap")
-    ref = jax.vmap(lambda *s: AD.inverse_dynamics_second_derivatives_autodiff(m, *s))(q, qd, qdd)
-    assert_close(T, ref, "analytic_vs_autodiff")
+    with jax.default_device(jax.devices("cpu")[0]):  # the CPU's form also on a GPU host
+        q, qd, qdd, _ = batch(m.n, 5)
+        program = str(jax.make_jaxpr(functools.partial(second, m))(q[0], qd[0], qdd[0]))
+        assert " gather[" in program  # the gathered form is the one traced
+        T = jax.jit(lie_opt.fused_vmap(second, m, backend="xla"))(q, qd, qdd)
+        ref = jax.vmap(functools.partial(second, m))(q, qd, qdd)
+        ref_ad = jax.vmap(lambda *s: AD.inverse_dynamics_second_derivatives_autodiff(m, *s))(q, qd, qdd)
+    assert_close(T, ref, "lanes_vs_vmap")
+    assert_close(T, ref_ad, "analytic_vs_autodiff")
 
 
 @pytest.mark.parametrize("name,kernel_ops", [("chain4", 1024), ("tree", 1024), ("chain4", 300)])

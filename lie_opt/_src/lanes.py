@@ -261,7 +261,7 @@ def _gather(x: Entries, indices: Entries, params: dict, out_aval) -> Entries:
     entries taken from those positions, the fill where none."""
     if not all(_const(i) for i in indices.flat):
         raise NotImplementedError("fused_vmap: gather with state-dependent indices has no lane form")
-    idx = indices.astype(np.int64)
+    idx = np.asarray(list(indices.flat), np.asarray(indices.flat[0]).dtype).reshape(indices.shape)
     with jax.ensure_compile_time_eval():
         run = lambda operand, **kw: np.asarray(
             lax.gather_p.bind(jnp.asarray(operand), jnp.asarray(idx), **dict(params, **kw)))

@@ -10,6 +10,8 @@ import re
 import sys
 from pathlib import Path
 
+if len(sys.argv) == 2:
+    sys.exit("usage: table.py [FOLDER RUN...]: name the runs under FOLDER")
 HERE, RUNS = (Path(sys.argv[1]), sys.argv[2:]) if len(sys.argv) > 2 else (Path(__file__).parent, ("on_1", "off", "on_2"))
 UNIT = {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}
 PASSES = (("id", "rnea"), ("first", "computeRNEADerivatives"),
