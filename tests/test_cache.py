@@ -200,6 +200,17 @@ def test_compiler_options_are_lie_opts_own_and_can_be_turned_off(monkeypatch):
     assert lie_opt.compiler_options() is None
 
 
+def test_compiler_options_follow_the_default_device(monkeypatch):
+    """A CPU chosen with jax.default_device on a GPU host compiles with lie_opt's CPU options;
+    the GPU itself with XLA's defaults."""
+    import jax
+
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert lie_opt.compiler_options() is None
+    with jax.default_device(jax.devices("cpu")[0]):
+        assert lie_opt.compiler_options() == {"xla_cpu_use_fusion_emitters": False}
+
+
 LOOP_PASSES_SCRIPT = textwrap.dedent(
     """
     import json

@@ -202,6 +202,9 @@ def _primitive_cases():
         "gather_out_of_bounds_filled_or_clipped": lambda x: (
             jnp.take(x, np.array([0, 5, 7, 12]), mode="fill", fill_value=-1.5)
             + jnp.take(x, np.array([2, 9, 1, 30]), mode="clip")),
+        "gather_wrapped_and_remainders": lambda x: (
+            jnp.take(x, np.array([-1, 7, 13, 2]), mode="wrap") * jnp.fmod(x[:4], 0.7)
+            + jnp.remainder(-x[2:], 0.3) + (jnp.remainder((10 * x[:4]).astype(jnp.int32), 3)).astype(x.dtype)),
         "elementwise": lambda x: jnp.sin(x) * jnp.cos(x) + jnp.square(x) - x / (1 + x * x) + x**3,
     }
 

@@ -16,6 +16,8 @@ import jax.extend
 from jax.experimental.compilation_cache import compilation_cache as _jax_cache
 import numpy as np
 
+from .platforms import default_platform
+
 __all__ = ["enable_compilation_cache", "disable_compilation_cache", "default_cache_dir", "compiler_options",
            "stored_jit"]
 
@@ -178,13 +180,14 @@ FAST_COMPILE_OPTIONS = {
 
 
 def compiler_options() -> dict | None:
-    """The XLA compiler options lie_opt compiles its own programs with on the default backend
-    (None where it uses XLA's defaults, e.g. off the CPU or with ``LIE_OPT_XLA_DEFAULTS=1``;
-    with ``LIE_OPT_FAST_COMPILE=1`` also LLVM's optimization level 0 without XLA's while-loop
-    simplifier and loop-invariant code motion, for programs that run once). For a solve under
-    your own ``jax.jit``, pass them to it,
+    """The XLA compiler options lie_opt compiles its own programs with on the platform of JAX's
+    default device (that of ``jax.default_device`` where one is set, else the default
+    backend); None where it uses XLA's defaults (off the
+    CPU, or with ``LIE_OPT_XLA_DEFAULTS=1``). With ``LIE_OPT_FAST_COMPILE=1`` also LLVM's
+    optimization level 0 without XLA's while-loop simplifier and loop-invariant code motion, for
+    programs that run once. For a solve under your own ``jax.jit``, pass them to it,
     ``jax.jit(f, compiler_options=lie_opt.compiler_options())``, to compile as fast."""
-    if jax.default_backend() != "cpu" or os.environ.get("LIE_OPT_XLA_DEFAULTS") == "1":
+    if default_platform() != "cpu" or os.environ.get("LIE_OPT_XLA_DEFAULTS") == "1":
         return None
     options = dict(CPU_COMPILER_OPTIONS)
     if os.environ.get("LIE_OPT_FAST_COMPILE") == "1":
@@ -232,7 +235,7 @@ class StoredJit:
     def jit(self) -> Callable:
         """The plain ``jax.jit`` of the function, with lie_opt's compiler options."""
         options = compiler_options()
-        key = (jax.default_backend(), repr(options))
+        key = (default_platform(), repr(options))
         if key not in self._jits:
             self._jits[key] = jax.jit(self._fn, static_argnames=self._static,
                                       compiler_options=options)

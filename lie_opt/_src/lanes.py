@@ -153,6 +153,7 @@ _ELEMENTWISE: dict[str, Callable] = {
     "log": _unary(np.log, jnp.log),
     "sign": _unary(np.sign, jnp.sign),
     "pow": _compare(np.power, jnp.power),
+    "rem": _compare(np.fmod, jnp.fmod),  # lax.rem: the dividend's sign, as C's fmod
     "copy": lambda x: x,
 }
 
