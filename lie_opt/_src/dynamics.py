@@ -14,7 +14,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from . import lie
-from .tree import backward_walk, forward_walk
+from .tree import backward_walk, forward_walk, uses_scan
 from .checks import check_f_ext, check_state
 from .model import Model
 
@@ -32,7 +32,7 @@ __all__ = [
 class ForwardPass(NamedTuple):
     """Per-link quantities of the forward recursion, each with leading axis n."""
 
-    X: Array  # (n, 6, 6) Ad_{T_i^-1}: parent-frame twists -> frame i
+    X: "JointAdjoints"  # Ad_{T_i^-1}: parent-frame twists -> frame i
     V: Array  # (n, 6) body twist of link i
     A: Array  # (n, 6) body acceleration of link i (gravity included as a base acceleration)
 
@@ -64,6 +64,30 @@ def joint_transforms(model: Model, q: Array) -> Array:
     return model.home + s[:, None, None] * MS + c[:, None, None] * (MS @ S)
 
 
+class JointAdjoints(NamedTuple):
+    """The joint adjoints X_i of :func:`joint_adjoints` in the form the model's walk applies
+    them (:func:`apply_adjoint`). An unrolled walk gets the matrices, ``X`` (n, 6, 6), formed for
+    every link at once. A scanned walk gets their constant terms stacked, ``W`` = [X0; X1; X2]
+    and ``WT`` = [X0^T; X1^T; X2^T] (n, 18, 6), with ``s``, ``c`` (n,): each step applies X_i as
+    one product of a constant matrix and a mix of its three parts, and slices no per-state 6 x 6
+    matrix (over 1024 states on a CPU, inverse dynamics 1.3-1.5x faster at n = 28 and 64;
+    benchmarks/results/adjoint_forms_cpu/). The fields the form does not use are None."""
+
+    X: Array | None = None
+    W: Array | None = None
+    WT: Array | None = None
+    s: Array | None = None
+    c: Array | None = None
+
+
+def _adjoint_terms(model: Model) -> tuple[Array, Array, Array]:
+    """(X0, X1, X2), each (n, 6, 6): X_i = X0_i - s_i X1_i + c_i X2_i with X0 = Ad_{M_i^-1},
+    X1 = ad_{S_i} X0, X2 = ad_{S_i} X1 (constants of the model)."""
+    X0 = lie.Ad_inv(model.home)
+    X1 = lie.ad(model.screws) @ X0
+    return X0, X1, lie.ad(model.screws) @ X1
+
+
 def joint_adjoints(model: Model, q: Array) -> Array:
     """X_i = Ad_{T_parent_i(q_i)^-1} = exp(-q_i ad_{S_i}) Ad_{M_i^-1}
     = (1 - s_i ad_{S_i} + c_i ad_{S_i}^2) Ad_{M_i^-1} for every link (eq. [21]; ad_S^3 = -ad_S
@@ -74,27 +98,49 @@ def joint_adjoints(model: Model, q: Array) -> Array:
     Returns:
       (n, 6, 6) adjoints, parent twists to link i's coordinates.
     """
-    X0 = lie.Ad_inv(model.home)
-    X1 = lie.ad(model.screws) @ X0
-    X2 = lie.ad(model.screws) @ X1
+    X0, X1, X2 = _adjoint_terms(model)
     s, c = _exp_coefficients(model, q)
     return X0 - s[:, None, None] * X1 + c[:, None, None] * X2
 
 
+def walk_adjoints(model: Model, q: Array) -> JointAdjoints:
+    """The joint adjoints in the form of the model's walk (:class:`JointAdjoints`).
+
+    Args:
+      q: (n,) joint positions.
+    """
+    if not uses_scan(model):
+        return JointAdjoints(X=joint_adjoints(model, q))
+    X0, X1, X2 = _adjoint_terms(model)
+    s, c = _exp_coefficients(model, q)
+    T = lambda m: jnp.swapaxes(m, -1, -2)
+    return JointAdjoints(W=jnp.concatenate([X0, X1, X2], -2),
+                         WT=jnp.concatenate([T(X0), T(X1), T(X2)], -2), s=s, c=c)
+
+
+def apply_adjoint(X_i: JointAdjoints, v: Array, transpose: bool = False) -> Array:
+    """X_i v (a twist into link i's frame), or X_i^T v with ``transpose`` (a wrench into the
+    parent's), for one link's slice of :class:`JointAdjoints`; v (6,)."""
+    if X_i.X is not None:
+        return (X_i.X.T if transpose else X_i.X) @ v
+    Y = (X_i.WT if transpose else X_i.W) @ v
+    return Y[:6] - X_i.s * Y[6:12] + X_i.c * Y[12:]
+
+
 def _forward_pass(model: Model, q: Array, qd: Array, qdd: Array) -> ForwardPass:
     """V_i = X_i V_p + S_i qd_i;  Vdot_i = X_i Vdot_p + ad_{V_i} S_i qd_i + S_i qdd_i  ([22]-[23])."""
-    X = joint_adjoints(model, q)
-    dtype = X.dtype
+    X = walk_adjoints(model, q)
+    dtype = jnp.result_type(*[a for a in X if a is not None])
     base = (jnp.zeros(6, dtype), jnp.concatenate([jnp.zeros(3, dtype), -model.gravity.astype(dtype)]))
 
     def step(parent, x):
         V_p, A_p = parent
         X_i, S_i, qd_i, qdd_i = x
-        V = X_i @ V_p + S_i * qd_i
-        A = X_i @ A_p + lie.bracket(V, S_i) * qd_i + S_i * qdd_i
+        V = apply_adjoint(X_i, V_p) + S_i * qd_i
+        A = apply_adjoint(X_i, A_p) + lie.bracket(V, S_i) * qd_i + S_i * qdd_i
         return V, A
 
-    V, A = forward_walk(model, step, base, (X, model.screws, qd, qdd))
+    V, A = forward_walk(model, step, base, (X._replace(WT=None), model.screws, qd, qdd))
     return ForwardPass(X, V, A)
 
 
@@ -105,15 +151,15 @@ def _body_wrenches(model: Model, fp: ForwardPass, f_ext: Array | None) -> Array:
     return f if f_ext is None else f - f_ext
 
 
-def _backward_pass(model: Model, X: Array, f: Array) -> Array:
+def _backward_pass(model: Model, X: JointAdjoints, f: Array) -> Array:
     """F_i = sum_c Ad*_{T_c^-1} F_c + f_i (eq. [24]); returns the wrenches F (n, 6)."""
 
     def step(from_children, x):
         X_i, f_i = x
         F = from_children + f_i
-        return F, X_i.T @ F
+        return F, apply_adjoint(X_i, F, transpose=True)
 
-    return backward_walk(model, step, jnp.zeros(6, f.dtype), (X, f))
+    return backward_walk(model, step, jnp.zeros(6, f.dtype), (X._replace(W=None), f))
 
 
 def inverse_dynamics(

@@ -1,15 +1,19 @@
-"""Side by side in one process: lie_opt's derivative passes against those of another copy of
-lie_opt/_src/derivatives.py (an older commit's), jit(vmap) over a batch, alternating calls.
+"""Side by side in one process: lie_opt's passes against those of another copy of their module
+(an older commit's, or a variant), jit(vmap) over a batch, alternating calls.
 
     git show <commit>:lie_opt/_src/derivatives.py > /tmp/derivatives_old.py
     python benchmarks/results/hessian_blocks_cpu/ab.py /tmp/derivatives_old.py MODEL BATCH ROUNDS PASS...
+    git show <commit>:lie_opt/_src/dynamics.py > /tmp/dynamics_old.py
+    python benchmarks/results/hessian_blocks_cpu/ab.py /tmp/dynamics_old.py MODEL BATCH ROUNDS id
 
 MODEL: a name of the benchmarks' model store (random_chain_N, robot_panda, ...), built from MJCF,
 or read from the folder LIE_OPT_MODEL_STORE names (exported models: no mujoco needed); PASS:
-first, contracted, full. Prints per-state medians, old / new and the largest relative
-difference of the outputs. On a GPU add BATCH and ROUNDS as usual; the default backend is used.
+first, contracted, full (derivatives.py), or id (inverse dynamics, dynamics.py); one module's
+passes per run. ``--reuse-host-memory`` first applies ``lie_opt.reuse_host_memory()``. Prints
+per-state medians, old / new and the largest relative difference of the outputs. On a GPU add BATCH and ROUNDS as usual; the default backend is used.
 """
 
+import importlib
 import importlib.util
 import os
 import sys
@@ -23,16 +27,23 @@ jax.config.update("jax_enable_x64", True)
 
 import lie_opt  # noqa: E402
 from benchmarks.common import ModelStore, time_alternating  # noqa: E402
-from lie_opt._src import derivatives as new  # noqa: E402
 
-path, name, B, rounds, passes = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5:]
-spec = importlib.util.spec_from_file_location("lie_opt._src.derivatives_old", path)
+argv = [a for a in sys.argv[1:] if a != "--reuse-host-memory"]
+if len(argv) < len(sys.argv) - 1:
+    lie_opt.reuse_host_memory()
+path, name, B, rounds, passes = argv[0], argv[1], int(argv[2]), int(argv[3]), argv[4:]
+module = "dynamics" if passes == ["id"] else "derivatives"
+if module == "derivatives" and "id" in passes:
+    sys.exit("ab.py: id compares dynamics.py, the other passes derivatives.py; run them apart")
+new = importlib.import_module(f"lie_opt._src.{module}")
+spec = importlib.util.spec_from_file_location(f"lie_opt._src.{module}_old", path)
 old = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(old)
 model = ModelStore(os.environ.get("LIE_OPT_MODEL_STORE")).get(name)
 rng = np.random.default_rng(0)
 args = tuple(jnp.asarray(rng.uniform(-1, 1, (B, model.n))) for _ in range(4))
 calls = {
+    "id": lambda mod: lambda q, qd, qdd, lam: mod.inverse_dynamics(model, q, qd, qdd),
     "first": lambda mod: lambda q, qd, qdd, lam: mod._first_order(model, q, qd, qdd, None),
     "contracted": lambda mod: lambda q, qd, qdd, lam: mod._contracted(model, q, qd, qdd, lam, None),
     "full": lambda mod: lambda q, qd, qdd, lam: mod._second_order(model, q, qd, qdd, None),
