@@ -1,18 +1,21 @@
 """A README's table from run_pinocchio.sh logs: lie_opt's time over Pinocchio's C++ loop, per pass.
 
-    python benchmarks/results/pinocchio_cpu_host_memory/table.py [FOLDER RUN...]
+    python benchmarks/results/pinocchio_cpu_host_memory/table.py [--times] [FOLDER RUN...]
 
 Each RUN is a folder under FOLDER holding a ``log_pinocchio.txt``; without arguments, this
-folder's three runs.
+folder's three runs. ``--times``: one row per model instead, each pass's per-state times in the
+first run (lie_opt / Pinocchio) and the range of the ratio over all runs.
 """
 
 import re
 import sys
 from pathlib import Path
 
-if len(sys.argv) == 2:
-    sys.exit("usage: table.py [FOLDER RUN...]: name the runs under FOLDER")
-HERE, RUNS = (Path(sys.argv[1]), sys.argv[2:]) if len(sys.argv) > 2 else (Path(__file__).parent, ("on_1", "off", "on_2"))
+TIMES = "--times" in sys.argv[1:]
+ARGS = [a for a in sys.argv[1:] if a != "--times"]
+if len(ARGS) == 1:
+    sys.exit("usage: table.py [--times] [FOLDER RUN...]: name the runs under FOLDER")
+HERE, RUNS = (Path(ARGS[0]), ARGS[1:]) if len(ARGS) > 1 else (Path(__file__).parent, ("on_1", "off", "on_2"))
 UNIT = {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}
 PASSES = (("id", "rnea"), ("first", "computeRNEADerivatives"),
           ("contracted", "ComputeRNEASecondOrderDerivatives"), ("second", "ComputeRNEASecondOrderDerivatives"))
@@ -34,8 +37,33 @@ def parse(log: str) -> dict:
     return ours, peer
 
 
+def time(t: float) -> str:
+    return f"{t / 1e3:.3g} ms" if t >= 1e3 else f"{t:.3g} us"
+
+
+def times_table(logs: dict, ns: list) -> None:
+    """Per model: each pass's times in the first run and the ratio's range over the runs."""
+    first = logs[RUNS[0]]
+    print("| n | " + " | ".join(f"{NAMES[p]}: times | ratio" for p, _ in PASSES) + " |")
+    print("|---:|" + "---:|---:|" * len(PASSES))
+    for n in ns:
+        cells = []
+        for p, q in PASSES:
+            ratios = [ours[n, p] / peer[n, q] for ours, peer in logs.values() if (n, p) in ours and (n, q) in peer]
+            if not ratios:
+                cells += ["-", "-"]
+                continue
+            lo, hi = min(ratios), max(ratios)
+            cells += [f"{time(first[0][n, p])} / {time(first[1][n, q])}",
+                      f"{lo:.2f}x" if len(ratios) == 1 else f"{lo:.2f}-{hi:.2f}x"]
+        print(f"| {'Panda (9)' if n == 9 else n} | " + " | ".join(cells) + " |")
+
+
 logs = {r: parse((HERE / r / "log_pinocchio.txt").read_text()) for r in RUNS}
 ns = sorted({n for ours, _ in logs.values() for n, _ in ours})
+if TIMES:
+    times_table(logs, ns)
+    sys.exit()
 print("| pass / Pinocchio's | n | " + " | ".join(f"{r}" for r in RUNS) + " |")
 print("|---|---:|" + "---:|" * len(RUNS))
 for p, q in PASSES:
