@@ -122,7 +122,7 @@ def test_pallas_cuts_carry_booleans_integers_and_inputs():
         np.testing.assert_array_equal(g, r)
 
 
-def test_auto_backend_is_pallas_where_the_arguments_live_on_a_gpu(monkeypatch):
+def test_auto_backend_is_pallas_for_short_programs_on_a_gpu(monkeypatch):
     from lie_opt._src import lanes
 
     m = model("two_link")
@@ -140,6 +140,9 @@ def test_auto_backend_is_pallas_where_the_arguments_live_on_a_gpu(monkeypatch):
     assert kernels == []  # the arrays live on the CPU
     assert_close(jax.jit(lambda *s: fused(*s))(q, qd, qdd), ref, "lanes_vs_vmap")  # traced anew
     assert kernels == [1]  # traced: the default backend, here a GPU
+    monkeypatch.setattr(lanes, "AUTO_PALLAS_MAX_OPS", 10)  # a longer program: the XLA program
+    assert_close(jax.jit(lambda *s: fused(*s))(q, qd, qdd), ref, "lanes_vs_vmap")
+    assert kernels == [1]
 
 
 def test_folding_drops_the_zeros_of_the_screws():

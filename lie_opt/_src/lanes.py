@@ -33,6 +33,14 @@ from .platforms import default_platform
 __all__ = ["fused_vmap", "BACKENDS", "trace_state_program", "evaluate_lanes", "count_lane_ops"]
 
 BACKENDS = ("auto", "xla", "pallas")
+# "auto" where the arguments live on a GPU: Pallas kernels for lane programs of at most this many
+# operations, the XLA program (whose elementwise loops XLA's GPU compiler fuses into kernels of
+# its own) beyond. On one H200, float64, 65,536 states, the first derivatives at n = 7 (10,393
+# operations) ran 2.60x the vmap's speed as the XLA program and 1.78x as Pallas kernels, side by
+# side, the contracted Hessian (18,347) 3.3x as the XLA program; inverse dynamics (1,790-2,870)
+# ran 1.8-3.1x as Pallas kernels and 2.3x as the XLA program in another call
+# (benchmarks/results/gpu_forms_h200/).
+AUTO_PALLAS_MAX_OPS = 4096
 
 Entry = Any  # a numpy scalar (a constant) or an Array of shape (batch,) (a lane)
 
@@ -608,7 +616,8 @@ def fused_vmap(
       model: a concrete :class:`lie_opt.Model` (not traced: its numbers become constants).
       backend: "xla" (one XLA program of elementwise loops, any device), "pallas" (Triton
         kernels over blocks of ``block`` states, for GPUs) or "auto" ("pallas" where the
-        arguments live on a GPU, else "xla"; docs/batching.md §3).
+        arguments live on a GPU and the lane program has at most AUTO_PALLAS_MAX_OPS
+        operations, else "xla"; docs/batching.md §3).
       block: states per Pallas program, a power of two.
       num_warps: warps per Pallas program.
       kernel_ops: the most lane operations per Pallas kernel: a longer program runs as several
@@ -659,7 +668,8 @@ def fused_vmap(
         signature = tuple((a.shape[1:], a.dtype) for a in args)
         program = program_for(signature)
         flat = [a.reshape(size, -1).T for a in args]
-        if backend == "pallas" or (backend == "auto" and _platform(args) == "gpu"):
+        if backend == "pallas" or (backend == "auto" and _platform(args) == "gpu"
+                                   and len(lanes_for(signature).eqns) <= AUTO_PALLAS_MAX_OPS):
             outs = _run_pallas(program, lanes_for(signature), flat, block, num_warps, kernel_ops,
                                interpret)
         else:
