@@ -205,6 +205,8 @@ def test_compiler_options_follow_the_default_device(monkeypatch):
     the GPU itself with XLA's defaults."""
     import jax
 
+    for name in ("LIE_OPT_FAST_COMPILE", "LIE_OPT_XLA_DEFAULTS"):
+        monkeypatch.delenv(name, raising=False)
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     assert lie_opt.compiler_options() is None
     with jax.default_device(jax.devices("cpu")[0]):

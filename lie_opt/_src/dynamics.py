@@ -32,7 +32,7 @@ __all__ = [
 class ForwardPass(NamedTuple):
     """Per-link quantities of the forward recursion, each with leading axis n."""
 
-    X: "JointAdjoints"  # Ad_{T_i^-1}: parent-frame twists -> frame i
+    X: JointAdjoints  # Ad_{T_i^-1}: parent-frame twists -> frame i
     V: Array  # (n, 6) body twist of link i
     A: Array  # (n, 6) body acceleration of link i (gravity included as a base acceleration)
 
@@ -65,13 +65,12 @@ def joint_transforms(model: Model, q: Array) -> Array:
 
 
 class JointAdjoints(NamedTuple):
-    """The joint adjoints X_i of :func:`joint_adjoints` in the form the model's walk applies
-    them (:func:`apply_adjoint`). An unrolled walk gets the matrices, ``X`` (n, 6, 6), formed for
-    every link at once. A scanned walk gets their constant terms stacked, ``W`` = [X0; X1; X2]
-    and ``WT`` = [X0^T; X1^T; X2^T] (n, 18, 6), with ``s``, ``c`` (n,): each step applies X_i as
-    one product of a constant matrix and a mix of its three parts, and slices no per-state 6 x 6
-    matrix (over 1024 states on a CPU, inverse dynamics 1.3-1.5x faster at n = 28 and 64;
-    benchmarks/results/adjoint_forms_cpu/). The fields the form does not use are None."""
+    """The joint adjoints X_i in the form the model's walk applies them (:func:`apply_adjoint`):
+    an unrolled walk gets the matrices ``X`` (n, 6, 6); a scanned walk the stacked constants
+    ``W`` = [X0; X1; X2] and ``WT`` = [X0^T; X1^T; X2^T] (n, 18, 6) with ``s``, ``c`` (n,), one
+    product of a constant matrix per step and no per-state matrix sliced (docs/dynamics.md §1;
+    on a CPU 1.1-1.3x faster at n = 28, 1.4-1.5x at n = 64: benchmarks/results/adjoint_forms_cpu/).
+    The fields the form does not use are None."""
 
     X: Array | None = None
     W: Array | None = None
@@ -104,23 +103,31 @@ def joint_adjoints(model: Model, q: Array) -> Array:
 
 
 def walk_adjoints(model: Model, q: Array) -> JointAdjoints:
-    """The joint adjoints in the form of the model's walk (:class:`JointAdjoints`).
+    """The joint adjoints in the form of the model's walk.
 
     Args:
       q: (n,) joint positions.
+    Returns:
+      :class:`JointAdjoints`, per link.
     """
     if not uses_scan(model):
         return JointAdjoints(X=joint_adjoints(model, q))
     X0, X1, X2 = _adjoint_terms(model)
     s, c = _exp_coefficients(model, q)
-    T = lambda m: jnp.swapaxes(m, -1, -2)
-    return JointAdjoints(W=jnp.concatenate([X0, X1, X2], -2),
-                         WT=jnp.concatenate([T(X0), T(X1), T(X2)], -2), s=s, c=c)
+    transposed = [jnp.swapaxes(m, -1, -2) for m in (X0, X1, X2)]
+    return JointAdjoints(W=jnp.concatenate([X0, X1, X2], -2), WT=jnp.concatenate(transposed, -2),
+                         s=s, c=c)
 
 
 def apply_adjoint(X_i: JointAdjoints, v: Array, transpose: bool = False) -> Array:
-    """X_i v (a twist into link i's frame), or X_i^T v with ``transpose`` (a wrench into the
-    parent's), for one link's slice of :class:`JointAdjoints`; v (6,)."""
+    """X_i v, or X_i^T v with ``transpose``, for one link (eq. [22] and [24]).
+
+    Args:
+      X_i: one link's slice of :class:`JointAdjoints`.
+      v: (6,) a parent's twist, or with ``transpose`` a child's wrench.
+    Returns:
+      (6,) the twist in link i's frame, or the wrench in its parent's.
+    """
     if X_i.X is not None:
         return (X_i.X.T if transpose else X_i.X) @ v
     Y = (X_i.WT if transpose else X_i.W) @ v

@@ -107,6 +107,14 @@ def _div(a: Entry, b: Entry) -> Entry:
     return _py(a) / _py(b)
 
 
+def _rem(a: Entry, b: Entry) -> Entry:
+    """lax.rem: the remainder with the dividend's sign, as C's fmod."""
+    if _const(a) and _const(b):
+        return np.fmod(a, b)
+    dt = (b if _const(a) else a).dtype
+    return lax.rem(*(jnp.asarray(x, dt) for x in (a, b)))
+
+
 def _unary(np_fn: Callable, jnp_fn: Callable) -> Callable:
     return lambda x: np_fn(x) if _const(x) else jnp_fn(x)
 
@@ -161,7 +169,7 @@ _ELEMENTWISE: dict[str, Callable] = {
     "log": _unary(np.log, jnp.log),
     "sign": _unary(np.sign, jnp.sign),
     "pow": _compare(np.power, jnp.power),
-    "rem": _compare(np.fmod, jnp.fmod),  # lax.rem: the dividend's sign, as C's fmod
+    "rem": _rem,
     "copy": lambda x: x,
 }
 

@@ -2,6 +2,7 @@
 # Inverse dynamics with the joint adjoints in the scanned walk's form (constant stacks applied as
 # one product per link) against commit BASE's per-state matrices, side by side in one process
 # per model (../hessian_blocks_cpu/ab.py), ROUNDS sweeps. Usage: run.sh BASE ROUNDS > ab.txt
+set -eu
 BASE=${1:?base commit}; ROUNDS=${2:-2}
 export LIE_OPT_MODEL_STORE=benchmarks/results/models PYTHONPATH=.
 git show $BASE:lie_opt/_src/dynamics.py > /tmp/dynamics_$BASE.py

@@ -10,7 +10,8 @@ MODEL: a name of the benchmarks' model store (random_chain_N, robot_panda, ...),
 or read from the folder LIE_OPT_MODEL_STORE names (exported models: no mujoco needed); PASS:
 first, contracted, full (derivatives.py), or id (inverse dynamics, dynamics.py); one module's
 passes per run. ``--reuse-host-memory`` first applies ``lie_opt.reuse_host_memory()``. Prints
-per-state medians, old / new and the largest relative difference of the outputs. On a GPU add BATCH and ROUNDS as usual; the default backend is used.
+per-state medians, old / new and the largest relative difference of the outputs. On a GPU add
+BATCH and ROUNDS as usual; the default backend is used.
 """
 
 import importlib
