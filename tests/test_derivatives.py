@@ -356,13 +356,14 @@ def test_first_derivatives_match_mujoco_inverse_fd(name):
         assert_close(J[k], ref, "finite_difference", f"{name} state {k} vs mjd_inverseFD")
 
 
-@pytest.mark.parametrize("limit", [0, 100])  # the ancestor-mask product; the additions
-def test_subtree_sums_add_each_links_descendants(monkeypatch, limit):
-    """Both forms of the subtree sums on a branched tree, a chain and a forest of two trees,
+@pytest.mark.parametrize("limit, segments", [(0, 0), (0, 100), (100, 0)])  # the ancestor-mask
+def test_subtree_sums_add_each_links_descendants(monkeypatch, limit, segments):  # product; the
+    """The three forms of the subtree sums on a branched tree, a chain and a forest of two trees,
     against the sum over each link's descendants taken from the model's ancestor lists."""
-    from lie_opt._src import derivatives
+    from lie_opt._src import derivatives  # cumulative sums per segment; the additions
 
     monkeypatch.setattr(derivatives, "SUBTREE_ADDITIONS_MAX_LINKS", limit)
+    monkeypatch.setattr(derivatives, "SUBTREE_SEGMENT_SUMS_MAX", segments)
     forest = lie_opt.models.rower()
     assert sum(p < 0 for p in forest.parents) >= 2
     for m in (lie_opt.load_mjcf(branched_tree_xml(seed=1)), model("chain7"), forest):

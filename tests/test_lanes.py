@@ -208,6 +208,8 @@ def _primitive_cases():
         "gather_wrapped_and_remainders": lambda x: (
             jnp.take(x, np.array([-1, 7, 13, 2]), mode="wrap") * jnp.fmod(x[:4], 0.7)
             + jnp.remainder(-x[2:], 0.3) + (jnp.remainder((10 * x[:4]).astype(jnp.int32), 3)).astype(x.dtype)),
+        "cumulative_sums": lambda x: (jnp.cumsum(x.reshape(2, 3), axis=1).ravel()
+                                      + jax.lax.cumsum(x, reverse=True)),
         "elementwise": lambda x: jnp.sin(x) * jnp.cos(x) + jnp.square(x) - x / (1 + x * x) + x**3,
     }
 

@@ -35,6 +35,7 @@ from .dynamics import ancestor_mask, joint_space_terms, space_frames
 from .interface import check_derivatives
 from .model import Model
 from .platforms import default_platform
+from .tree import link_segments
 
 __all__ = [
     "first_order",
@@ -64,17 +65,31 @@ def _dots(a: Array, b: Array) -> Array:
 
 
 # Up to this many links the subtree sums are additions from the leaves up (at n = 7 on a CPU
-# they halve the first derivatives' time once the other products are elementwise); beyond, one
-# product with the ancestor mask runs as fast or faster and compiles faster, since from 9 links
-# XLA's CPU backend splits the additions' stack into a loop per link.
+# they halve the first derivatives' time once the other products are elementwise); beyond, from
+# 9 links, XLA's CPU backend splits the additions' stack into a loop per link.
 SUBTREE_ADDITIONS_MAX_LINKS = 8
+# Beyond SUBTREE_ADDITIONS_MAX_LINKS, on these platforms (that of JAX's default device at trace
+# time), a tree of at most SUBTREE_SEGMENT_SUMS_MAX segments (runs of links, each the child of the
+# one before: one for a serial chain) sums each segment as a reverse cumulative sum along its
+# links, the totals of the segments hanging from a link added to that link first: no links-major
+# copies of the per-link terms, which the product with the ancestor mask needs. On a CPU the
+# first derivatives ran 1.21-1.24x faster at n = 14 and 1.20x at n = 64, the contracted Hessian
+# 1.13x at n = 14 (benchmarks/results/subtree_sums_cpu/). Other trees and platforms take the
+# product.
+SEGMENT_SUMS_PLATFORMS = ("cpu",)
+SUBTREE_SEGMENT_SUMS_MAX = 8
 
 
 def _subtree_sums(model: Model, x: Array) -> Array:
     """sum of x over each link's subtree (the link and its descendants), (n, ...) -> (n, ...):
     ``einsum("ij,i...->j...", ancestor_mask(model), x)``, up to SUBTREE_ADDITIONS_MAX_LINKS links
-    as n - 1 additions from the leaves up (links are in topological order)."""
+    as n - 1 additions from the leaves up (links are in topological order), beyond as cumulative
+    sums per segment (:func:`_segment_sums`) for trees of at most SUBTREE_SEGMENT_SUMS_MAX
+    segments on SEGMENT_SUMS_PLATFORMS."""
     if model.n > SUBTREE_ADDITIONS_MAX_LINKS:
+        segments = link_segments(model.parents)
+        if len(segments) <= SUBTREE_SEGMENT_SUMS_MAX and default_platform() in SEGMENT_SUMS_PLATFORMS:
+            return _segment_sums(model, segments, x)
         return jnp.einsum("ij,i...->j...", ancestor_mask(model), x)
     acc = [x[i] for i in range(model.n)]
     for i in reversed(range(1, model.n)):
@@ -82,6 +97,26 @@ def _subtree_sums(model: Model, x: Array) -> Array:
         if p >= 0:
             acc[p] = acc[p] + acc[i]
     return jnp.stack(acc)
+
+
+def _segment_sums(model: Model, segments: list[tuple[int, int]], x: Array) -> Array:
+    """Subtree sums of x (n, ...) over the links [s, e) of each segment: the segments from the
+    last up, each a reverse cumulative sum of its rows, its first row (its whole subtree's sum)
+    added to the row of its first link's parent before that link's segment is summed."""
+    segment_of = {i: k for k, (s, e) in enumerate(segments) for i in range(s, e)}
+    hanging: dict[int, list[tuple[int, Array]]] = {}  # segment -> (its link, a child segment's sum)
+    sums: list[Array] = [None] * len(segments)
+    for k in reversed(range(len(segments))):
+        s, e = segments[k]
+        rows = x[s:e]
+        for i, total in hanging.pop(k, []):  # slices, not a scatter (fused_vmap has no scatter)
+            r = i - s
+            rows = jnp.concatenate([rows[:r], rows[r:r + 1] + total[None], rows[r + 1:]])
+        sums[k] = jax.lax.cumsum(rows, axis=0, reverse=True)
+        p = model.parents[s]
+        if p >= 0:
+            hanging.setdefault(segment_of[p], []).append((p, sums[k][0]))
+    return jnp.concatenate(sums)
 
 
 # ------------------------------------------------------------------ world terms, first order

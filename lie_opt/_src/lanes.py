@@ -333,6 +333,14 @@ def _structural(name: str, params: dict, args: list[Entries], out_aval) -> Entri
         return x[tuple(slice(s, s + z) for s, z in zip(starts, sizes))]
     if name == "gather":
         return _gather(x, args[1], params, out_aval)
+    if name == "cumsum":
+        moved = np.moveaxis(x, params["axis"], 0)
+        order = range(moved.shape[0] - 1, -1, -1) if params["reverse"] else range(moved.shape[0])
+        out, acc = np.empty_like(moved), None
+        for k in order:
+            acc = moved[k, ...] if acc is None else _map(_add, acc, moved[k, ...])
+            out[k, ...] = acc
+        return np.moveaxis(out, 0, params["axis"])
     if name == "reduce_sum":
         axes = tuple(params["axes"])
         zero = np.zeros((), out_aval.dtype)[()]

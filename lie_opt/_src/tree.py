@@ -52,7 +52,7 @@ def _index(tree: PyTree, i) -> PyTree:
     return jax.tree.map(lambda a: a[i], tree)
 
 
-def _segments(parents) -> list[tuple[int, int]]:
+def link_segments(parents) -> list[tuple[int, int]]:
     """The tree's links as maximal runs [s, e) in which each link's parent is the one before
     (one run for a serial chain; links are in topological order)."""
     starts = [i for i, p in enumerate(parents) if i == 0 or p != i - 1]
@@ -134,7 +134,7 @@ def forward_walk(
             outs.append(step(base if p < 0 else outs[p], _index(xs, i)))
         return jax.tree.map(lambda *a: jnp.stack(a), *outs)
 
-    segments = _segments(parents)
+    segments = link_segments(parents)
     if len(segments) <= SEGMENT_SCANS_MAX:
         return _forward_segments(segments, parents, step, base, xs)
 
@@ -170,7 +170,7 @@ def backward_walk(
                 acc[p] = jax.tree.map(jnp.add, acc[p], up)
         return jax.tree.map(lambda *a: jnp.stack(a), *outs)
 
-    segments = _segments(parents)
+    segments = link_segments(parents)
     if len(segments) <= SEGMENT_SCANS_MAX:
         return _backward_segments(segments, parents, step, zero, xs)
 
