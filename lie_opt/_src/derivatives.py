@@ -73,9 +73,9 @@ SUBTREE_ADDITIONS_MAX_LINKS = 8
 # one before: one for a serial chain) sums each segment as a reverse cumulative sum along its
 # links, the totals of the segments hanging from a link added to that link first: no links-major
 # copies of the per-link terms, which the product with the ancestor mask needs. On a CPU the
-# first derivatives ran 1.21-1.24x faster at n = 14 and 1.20x at n = 64, the contracted Hessian
-# 1.13x at n = 14 (benchmarks/results/subtree_sums_cpu/). Other trees and platforms take the
-# product.
+# first derivatives ran 1.27-1.28x faster at n = 14, 1.08-1.10x on the Panda, 1.05-1.08x at
+# n = 28, the contracted Hessian 1.11-1.19x at n = 14, the rest within 0.98-1.13x
+# (benchmarks/results/subtree_sums_cpu/). Other trees and platforms take the product.
 SEGMENT_SUMS_PLATFORMS = ("cpu",)
 SUBTREE_SEGMENT_SUMS_MAX = 8
 
