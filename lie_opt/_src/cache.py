@@ -181,9 +181,10 @@ FAST_COMPILE_OPTIONS = {
 
 def compiler_options() -> dict | None:
     """The XLA compiler options lie_opt compiles its own programs with on the platform of JAX's
-    default device (that of ``jax.default_device`` where one is set, else the default
-    backend); None where it uses XLA's defaults (off the
-    CPU, or with ``LIE_OPT_XLA_DEFAULTS=1``). With ``LIE_OPT_FAST_COMPILE=1`` also LLVM's
+    default device (that of ``jax.default_device`` where one is set, else the default backend);
+    None where it uses XLA's defaults (off the CPU, or with ``LIE_OPT_XLA_DEFAULTS=1``; arrays
+    committed to another platform than the default device's compile with the default device's
+    options). With ``LIE_OPT_FAST_COMPILE=1`` also LLVM's
     optimization level 0 without XLA's while-loop simplifier and loop-invariant code motion, for
     programs that run once. For a solve under your own ``jax.jit``, pass them to it,
     ``jax.jit(f, compiler_options=lie_opt.compiler_options())``, to compile as fast."""
