@@ -39,7 +39,9 @@ BACKENDS = ("auto", "xla", "pallas")
 # operations) ran 2.60x the vmap's speed as the XLA program and 1.78x as Pallas kernels, side by
 # side, the contracted Hessian (18,347) 3.3x as the XLA program; inverse dynamics (1,790-2,870)
 # ran 1.8-3.1x as Pallas kernels and 2.3x as the XLA program in another call
-# (benchmarks/results/gpu_forms_h200/).
+# (benchmarks/results/gpu_forms_h200/). Counting the operations traces the lane program of one
+# block (cached per input signature); where the XLA program is chosen, that trace is spent on
+# the count alone, at trace time, in addition to the program's own.
 AUTO_PALLAS_MAX_OPS = 4096
 
 Entry = Any  # a numpy scalar (a constant) or an Array of shape (batch,) (a lane)
