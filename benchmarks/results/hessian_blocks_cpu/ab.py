@@ -10,7 +10,8 @@ MODEL: a name of the benchmarks' model store (random_chain_N, robot_panda, ...),
 or read from the folder LIE_OPT_MODEL_STORE names (exported models: no mujoco needed); PASS:
 first, contracted, full (derivatives.py), or id (inverse dynamics, dynamics.py); one module's
 passes per run. ``--reuse-host-memory`` first applies ``lie_opt.reuse_host_memory()``. Prints
-per-state medians, old / new and the largest relative difference of the outputs. On a GPU add
+per-state medians, old / new (of the medians, and of the fastest calls) and the largest relative
+difference of the outputs. On a GPU add
 BATCH and ROUNDS as usual; the default backend is used.
 """
 
@@ -64,5 +65,6 @@ for p in passes:
               for a, b in zip(jax.tree.leaves(outs[(p, "old")]), jax.tree.leaves(outs[(p, "new")])))
     t_old, t_new = (1e6 * np.median(times[(p, t)]) / B for t in ("old", "new"))
     print(f"  {p:10s} old {t_old:9.4g} us (compile {compile_s[(p, 'old')]:.1f} s)   new {t_new:9.4g} us "
-          f"(compile {compile_s[(p, 'new')]:.1f} s)   old/new {t_old / t_new:.2f}x   max rel diff {err:.1e}",
+          f"(compile {compile_s[(p, 'new')]:.1f} s)   old/new {t_old / t_new:.2f}x (fastest calls "
+          f"{min(times[(p, 'old')]) / min(times[(p, 'new')]):.2f}x)   max rel diff {err:.1e}",
           flush=True)
