@@ -3,6 +3,7 @@
 # The derivative passes of this tree against BASE's derivatives.py, side by side in one process
 # per model (hessian_blocks_cpu/ab.py, lie_opt.reuse_host_memory()), float64, logs to log.txt.
 set -u
+export PYTHONPATH=.
 BASE=$1; ROUNDS=$2; DIR=benchmarks/results/packed_sums_cpu
 git show $BASE:lie_opt/_src/derivatives.py > /tmp/derivatives_base.py
 {
