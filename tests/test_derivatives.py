@@ -373,21 +373,6 @@ def test_subtree_sums_add_each_links_descendants(monkeypatch, limit, segments): 
                      "lie_identity", f"subtree sums, {m.n} links")
 
 
-def test_packed_symmetric_matrices_round_trip_and_multiply():
-    """The packed form of symmetric 6 x 6 matrices (the subtree sums of G and ad*_V G + G ad_V):
-    packing then unpacking returns the matrix, and the packed product equals M v."""
-    from lie_opt._src import derivatives
-
-    rng = np.random.default_rng(3)
-    A = rng.normal(size=(5, 6, 6))
-    M, v = A + np.swapaxes(A, -1, -2), rng.normal(size=(5, 6))
-    P = derivatives._sym_pack(jnp.asarray(M))
-    assert P.shape == (5, 21)
-    assert_close(derivatives._sym_unpack(P), M, "lie_identity", "unpacked")
-    assert_close(derivatives._sym_mv(P, jnp.asarray(v)), np.einsum("nij,nj->ni", M, v),
-                 "lie_identity", "packed product")
-
-
 @pytest.mark.parametrize("limit", [0, 100])  # dots from the first link; broadcast products
 def test_pair_products_in_both_forms_equal_autodiff(monkeypatch, limit):
     """The masked products over pairs of joints as dots and as broadcast products (the two forms

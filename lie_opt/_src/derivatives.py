@@ -64,32 +64,6 @@ def _dots(a: Array, b: Array) -> Array:
     return jnp.sum(a * b, -1)
 
 
-# The 21 entries (r, c), r <= c, of a symmetric 6 x 6 matrix in packed order, and the packed
-# index of every (r, c).
-_SYM_ENTRIES = [(r, c) for r in range(6) for c in range(r, 6)]
-_SYM_INDEX = np.zeros((6, 6), int)
-for _k, (_r, _c) in enumerate(_SYM_ENTRIES):
-    _SYM_INDEX[_r, _c] = _SYM_INDEX[_c, _r] = _k
-
-
-def _sym_pack(M: Array) -> Array:
-    """The upper triangles of symmetric matrices, row by row: (..., 6, 6) -> (..., 21)."""
-    return jnp.concatenate([M[..., r, r:] for r in range(6)], -1)
-
-
-def _sym_unpack(P: Array) -> Array:
-    """The symmetric matrices of packed upper triangles: (..., 21) -> (..., 6, 6)."""
-    return jnp.stack([jnp.stack([P[..., _SYM_INDEX[r, c]] for c in range(6)], -1)
-                      for r in range(6)], -2)
-
-
-def _sym_mv(P: Array, v: Array) -> Array:
-    """M v for symmetric M packed as P: (..., 21) x (..., 6) -> (..., 6), as broadcast
-    products of the entries (no 6 x 6 matrix formed)."""
-    return jnp.stack([sum(P[..., _SYM_INDEX[r, c]] * v[..., c] for c in range(6))
-                      for r in range(6)], -1)
-
-
 # Up to this many links the subtree sums are additions from the leaves up (at n = 7 on a CPU
 # they halve the first derivatives' time once the other products are elementwise); beyond, from
 # 9 links, XLA's CPU backend splits the additions' stack into a loop per link.
@@ -159,11 +133,8 @@ class _World(NamedTuple):
     f: Array  # (n, 6)        link wrenches f_i
     Fs: Array  # (n, 6)       subtree sums of f (the RNEA wrenches F_j)
     SF: Array  # (n, 6)       ad*_{S_j} F_j
-    Gp: Array  # (n, 21)      subtree sums of G (composite inertias), packed (_sym_pack)
-    Yp: Array  # (n, 21)      subtree sums of ad*_V G + G ad_V, packed
-    GVs: Array  # (n, 6)      subtree sums of G V
-    Gs: Array  # (n, 6, 6)    Gp unpacked
-    Bs: Array  # (n, 6, 6)    subtree sums of B = G ad_V + bar(G V) + ad*_V G: Yp + bar(GVs)
+    Gs: Array  # (n, 6, 6)    subtree sums of G (composite inertias)
+    Bs: Array  # (n, 6, 6)    subtree sums of B = G ad_V + bar(G V) + ad*_V G
 
 
 def _world_terms(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | None) -> _World:
@@ -184,27 +155,11 @@ def _world_terms(model: Model, q: Array, qd: Array, qdd: Array, f_ext: Array | N
     f = _mv(G, A) - lie.ad_dual_apply(V, GV)
     if f_ext is not None:
         f = f - lie.Ad_dual_inv_apply(T, f_ext)
-    # One subtree sum of every per-link term, the symmetric G and Y + Y^T by their 21 entries
-    # and B's bar(G V) by G V (54 numbers a link, not 78).
-    sums = _subtree_sums(model, jnp.concatenate(
-        [f, _sym_pack(G), _sym_pack(Y + jnp.swapaxes(Y, -1, -2)), GV], -1))
-    Fs, Gp, Yp, GVs = sums[:, :6], sums[:, 6:27], sums[:, 27:48], sums[:, 48:]
+    B = Y + jnp.swapaxes(Y, -1, -2) + _bar(GV)
+    Fs, Gs, Bs = (_subtree_sums(model, x) for x in (f, G, B))
     a = lie.bracket(Vp, Sdot) - lie.bracket(S, A - own)
     return _World(S=S, V=V, Sdot=Sdot, a=a, A=A, G=G, GV=GV, f=f, Fs=Fs,
-                  SF=lie.ad_dual_apply(S, Fs), Gp=Gp, Yp=Yp, GVs=GVs, Gs=_sym_unpack(Gp),
-                  Bs=_sym_unpack(Yp) + _bar(GVs))
-
-
-def _Gs_mv(w: _World, v: Array) -> Array:
-    """Gs_j v_j (n, 6) from the packed sums."""
-    return _sym_mv(w.Gp, v)
-
-
-def _Bs_mv(w: _World, v: Array, transpose: bool = False) -> Array:
-    """Bs_j v_j, or Bs_j^T v_j, (n, 6) from the packed sums: bar(GVs) v = ad*_v GVs, and
-    bar^T = -bar."""
-    bar_v = lie.ad_dual_apply(v, w.GVs)
-    return _sym_mv(w.Yp, v) + (-bar_v if transpose else bar_v)
+                  SF=lie.ad_dual_apply(S, Fs), Gs=Gs, Bs=Bs)
 
 
 def _columns(w: _World) -> list[tuple[Array, Array | None]]:
@@ -216,7 +171,7 @@ def _columns(w: _World) -> list[tuple[Array, Array | None]]:
 
 def _own_blocks(w: _World, cols: list[tuple[Array, Array | None]]) -> list[Array]:
     """d_k = Gs_k u_k - Bs_k w_k for each column kind of :func:`_columns`, (n, 6) each."""
-    return [_Gs_mv(w, u) - (0.0 if v is None else _Bs_mv(w, v)) for u, v in cols]
+    return [_mv(w.Gs, u) - (0.0 if v is None else _mv(w.Bs, v)) for u, v in cols]
 
 
 # From this many links the products X_j . Y_c over all pairs of joints are dots, which XLA's CPU
@@ -263,7 +218,7 @@ def _first_order_terms(
     tau = _dots(w.S, w.Fs) + joint_space_terms(model, q, qd, qdd)
     # [j, c] = S_j . (Gs_j u_c - Bs_j w_c) where c's joint is up the tree from j, S_j . d_c
     # where it is a strict descendant (docs/dynamics.md §4).
-    PG, PB = _Gs_mv(w, w.S), _Bs_mv(w, w.S, transpose=True)
+    PG, PB = _mv(w.Gs, w.S), _mv(jnp.swapaxes(w.Bs, -1, -2), w.S)
     dtau = _tree_products(model, jnp.concatenate([PG, -PB], -1), _column_vectors(cols), w.S,
                           jnp.concatenate(D))
     # Joint-space terms are diagonal in each block: stiffness (q), damping (qd), armature (qdd).
@@ -351,7 +306,7 @@ def _contracted_terms(model: Model, w: _World, qd: Array, qdd: Array, lam: Array
     SXA, SV = _local_brackets(w, qd, qdd)
     s = _dots(ua, SXA) + _dots(ub, SV) + _dots(w.SF, lie.bracket(S, Lam))  # ug = ad*_S F = SF
 
-    PG, PB = _Gs_mv(w, L), _Bs_mv(w, L, transpose=True)
+    PG, PB = jnp.einsum("mab,mb->ma", w.Gs, L), jnp.einsum("mba,mb->ma", w.Bs, L)
     return _hessian_blocks(model, w, _Jets(L=L, ua=ua, Rw=Rw, KSd=KSd, KS=KS, s=s, PG=PG, PB=PB))
 
 
