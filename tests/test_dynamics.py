@@ -562,6 +562,30 @@ def test_scan_walk_promotes_mixed_dtypes_as_the_loop_walk():
     np.testing.assert_allclose(got["scan"], got["loop"], rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("segment_scans_max", [8, 0])  # segment scans; the buffered scan
+def test_scanned_walks_carry_the_promoted_dtype(monkeypatch, segment_scans_max):
+    """forward_walk and backward_walk from a float32 base (zero) over float64 inputs: the
+    scanned forms carry float64, as the unrolled walk does, so that they agree to float64
+    rounding (a float32 carry or buffer would cut every link's value to float32)."""
+    from trees import random_tree
+
+    from lie_opt._src import tree
+
+    monkeypatch.setattr(tree, "SEGMENT_SCANS_MAX", segment_scans_max)
+    model = random_tree([-1, 0, 1, 2, 1, 4, 0], ["revolute"] * 7, seed=2)
+    xs = jnp.asarray(np.random.default_rng(2).normal(size=(7, 3)))
+    base = jnp.zeros(3, jnp.float32)
+
+    def walks(m):
+        fwd = tree.forward_walk(m, lambda prev, x: 0.5 * prev + x, base, xs)
+        bwd = tree.backward_walk(m, lambda acc, x: (acc + x, 0.5 * (acc + x)), base, xs)
+        return fwd, bwd
+
+    for got, want in zip(walks(model.replace(tree_walk="scan")), walks(model.replace(tree_walk="loop"))):
+        assert got.dtype == want.dtype == jnp.float64
+        np.testing.assert_allclose(got, want, rtol=1e-14, atol=0)
+
+
 # --------------------------------------------------------------------------------------------
 # physical invariants along motions
 

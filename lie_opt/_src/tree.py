@@ -60,8 +60,8 @@ def link_segments(parents) -> list[tuple[int, int]]:
 
 
 def _as_carry(value: PyTree, like: PyTree) -> PyTree:
-    """``value`` in the dtypes of the step's output ``like``, so that a scan's carry keeps one
-    type where the step promotes (a float32 model with float64 velocities)."""
+    """``value`` in the dtypes of the step's output ``like``, so that a scan's carry (or buffer)
+    keeps one type where the step promotes (a float32 model with float64 velocities)."""
     return jax.tree.map(lambda v, o: jnp.asarray(v, o.dtype), value, like)
 
 
@@ -139,6 +139,7 @@ def forward_walk(
         return _forward_segments(segments, parents, step, base, xs)
 
     slots = np.array([p if p >= 0 else n for p in parents], dtype=np.int32)
+    base = _as_carry(base, jax.eval_shape(step, base, _index(xs, 0)))
     buf = jax.tree.map(lambda b: jnp.zeros((n + 1,) + jnp.shape(b), jnp.result_type(b)).at[n].set(b), base)
 
     def body(buf, inp):
@@ -175,6 +176,7 @@ def backward_walk(
         return _backward_segments(segments, parents, step, zero, xs)
 
     slots = np.array([p if p >= 0 else n for p in parents], dtype=np.int32)
+    zero = _as_carry(zero, jax.eval_shape(step, zero, _index(xs, 0))[1])
     buf = jax.tree.map(lambda z: jnp.zeros((n + 1,) + jnp.shape(z), jnp.result_type(z)), zero)
 
     def body(buf, inp):
