@@ -76,7 +76,7 @@ SUBTREE_ADDITIONS_MAX_LINKS = 8
 # first derivatives ran 1.27-1.28x faster at n = 14, 1.08-1.10x on the Panda, 1.05-1.08x at
 # n = 28, the contracted Hessian 1.11-1.19x at n = 14, the rest within 0.98-1.13x
 # (benchmarks/results/subtree_sums_cpu/); on an H100, in two runs, the contracted Hessian
-# 1.01-1.12x from the Panda to n = 64, the first derivatives 1.11-1.12x at n = 14 and 0.95-1.10x
+# 1.01-1.12x from the Panda to n = 64, the first derivatives 1.11-1.12x at n = 14 and 0.95-1.09x
 # elsewhere, the full tensor 1.02x (benchmarks/results/gpu_packed_sums/, sums_head*.txt).
 # Other trees and platforms take the product.
 SEGMENT_SUMS_PLATFORMS = ("cpu", "gpu")

@@ -6,7 +6,7 @@
 #   fused14:  the first derivatives at n = 14 as the XLA program (30,533 lane operations);
 #   pallas14: the same as Pallas kernels of at most 4,096 operations each;
 #   id28:     inverse dynamics at n = 28 as the XLA program (12,236 operations);
-#   contracted9: the contracted Hessian on the Panda as the XLA program (19,906 operations).
+#   contracted9: the contracted Hessian on the Panda as the XLA program (22,013 operations).
 # Usage: OUT=DIR bash benchmarks/results/gpu_fused_larger/run.sh ROUND...
 set -u
 export PYTHONUNBUFFERED=1
